@@ -1,0 +1,210 @@
+"""Reading and writing of the dataset's files (TSV, JSON, physio, frames), atomically.
+
+Every writer here writes to a temporary name in the destination folder and renames it, so a
+crash never leaves a half-written file. Readers turn malformed files into a
+:class:`~cogdata.errors.DatasetError` that names the file.
+"""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import io
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .errors import DatasetError
+
+NA = "n/a"
+
+
+# -- atomic writes ---------------------------------------------------------------------------
+@contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` on success."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    except BaseException:
+        tmp_path.unlink(missing_ok=True)
+        raise
+
+
+@contextmanager
+def atomic_dir(path: str | Path, *, overwrite: bool = False) -> Iterator[Path]:
+    """Yield a temporary folder beside ``path``; move it onto ``path`` when the block succeeds.
+
+    Nothing appears at ``path`` if the block raises; with ``overwrite`` an existing folder is
+    replaced only after the new one is complete.
+    """
+    path = Path(path).absolute()
+    if path.exists() and not overwrite:
+        raise DatasetError(path, "already exists: choose another --out or pass --overwrite")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
+    try:
+        yield tmp
+        if path.exists():
+            old = path.with_name(f".{path.name}.old-{os.getpid()}")
+            os.replace(path, old)
+            os.replace(tmp, path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+def write_json(path: str | Path, obj: object) -> Path:
+    """Write ``obj`` as indented JSON (keys in insertion order), atomically."""
+    return write_text(
+        path, json.dumps(obj, indent=2, ensure_ascii=False, default=_json_default) + "\n"
+    )
+
+
+def _json_default(obj: object) -> object:
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"cannot write {type(obj).__name__} to JSON")
+
+
+def _format_table(df: pd.DataFrame, *, header: bool, float_format: str | None) -> str:
+    buf = io.StringIO()
+    df.to_csv(buf, sep="\t", index=False, header=header, na_rep=NA, lineterminator="\n",
+              float_format=float_format)  # fmt: skip
+    return buf.getvalue()
+
+
+def write_tsv(path: str | Path, df: pd.DataFrame, *, float_format: str | None = None) -> Path:
+    """Write a BIDS TSV (header row, ``n/a`` for missing values), atomically."""
+    return write_text(path, _format_table(df, header=True, float_format=float_format))
+
+
+def write_physio(path: str | Path, df: pd.DataFrame, *, float_format: str | None = "%.6g") -> Path:
+    """Write a headerless gzipped physio TSV (BIDS: the columns are named in the JSON sidecar).
+
+    The gzip header carries no time stamp or file name, so equal data give equal bytes.
+    """
+    data = _format_table(df, header=False, float_format=float_format).encode()
+    with atomic_path(path) as tmp:
+        with (
+            open(tmp, "wb") as raw,
+            gzip.GzipFile(fileobj=raw, mode="wb", mtime=0, filename="") as gz,
+        ):
+            gz.write(data)
+    return Path(path)
+
+
+# -- reading ---------------------------------------------------------------------------------
+def read_json(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(path, "file not found: the dataset is incomplete, restore this file")
+    try:
+        obj = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DatasetError(path, f"is not valid JSON ({exc}): fix or regenerate it") from None
+    if not isinstance(obj, dict):
+        raise DatasetError(path, "must hold a JSON object at the top level")
+    return obj
+
+
+def read_tsv(path: str | Path, *, required: tuple[str, ...] = ()) -> pd.DataFrame:
+    """Read a BIDS TSV (``n/a`` as missing); raise naming the file if a column is missing."""
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(path, "file not found: the dataset is incomplete, restore this file")
+    try:
+        df = pd.read_csv(path, sep="\t", na_values=[NA], keep_default_na=False)
+    except pd.errors.EmptyDataError:
+        raise DatasetError(path, "is empty: it needs at least a header row") from None
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise DatasetError(path, f"is not a valid TSV ({exc}): fix or regenerate it") from None
+    missing = [c for c in required if c not in df.columns]
+    if missing:
+        raise DatasetError(path, f"missing required column(s) {', '.join(missing)}: add them")
+    return df
+
+
+def read_physio(tsv_path: str | Path, json_path: str | Path) -> tuple[pd.DataFrame, dict]:
+    """Read a headerless physio TSV (.tsv.gz) with its JSON sidecar naming the columns."""
+    tsv_path, json_path = Path(tsv_path), Path(json_path)
+    meta = read_json(json_path)
+    columns = meta.get("Columns")
+    if not isinstance(columns, list) or not columns:
+        raise DatasetError(json_path, "has no 'Columns' list naming the physio columns: add it")
+    if not tsv_path.exists():
+        raise DatasetError(tsv_path, "file not found: restore it or remove its JSON sidecar")
+    try:
+        df = pd.read_csv(
+            tsv_path, sep="\t", header=None, names=columns, na_values=[NA],
+            keep_default_na=False, compression="gzip" if tsv_path.suffix == ".gz" else None,
+        )  # fmt: skip
+    except (OSError, EOFError, pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise DatasetError(tsv_path, f"cannot be read ({exc}): regenerate it") from None
+    except pd.errors.EmptyDataError:
+        df = pd.DataFrame(columns=columns)
+    if df.shape[1] != len(columns):
+        raise DatasetError(
+            tsv_path, f"has {df.shape[1]} columns but {json_path.name} names {len(columns)}"
+        )
+    return df, meta
+
+
+def sha256sum(path: str | Path, chunk: int = 1 << 20) -> str:
+    """SHA-256 of a file, in hex."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def save_npy(path: str | Path, array: np.ndarray) -> Path:
+    """Save an array as ``.npy`` (memory-mappable, no pickle), atomically."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.lib.format.write_array(fh, np.ascontiguousarray(array), allow_pickle=False)
+    return Path(path)
+
+
+def open_npy(path: str | Path) -> np.memmap:
+    """Memory-map a ``.npy`` file read-only; pickled object arrays are refused."""
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(path, "file not found: restore it or regenerate the dataset")
+    try:
+        arr = np.load(path, mmap_mode="r", allow_pickle=False)
+    except ValueError as exc:
+        raise DatasetError(
+            path, f"is not a plain numeric .npy array ({exc}): regenerate it"
+        ) from None
+    except OSError as exc:
+        raise DatasetError(path, f"cannot be memory-mapped ({exc}): it may be truncated") from None
+    return arr
