@@ -1,0 +1,1 @@
+"""The ``cogreward`` command line: one entry point with a subcommand per stage."""

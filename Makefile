@@ -1,0 +1,60 @@
+# Two commands from a fresh clone:  make demo   |   make test
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+DEMO   ?= demo_output
+PYTEST_ARGS ?=
+
+export MPLBACKEND := Agg
+export SDL_VIDEODRIVER := offscreen
+export OMP_NUM_THREADS ?= 1
+
+.PHONY: install node test test-all demo bench lint clean help
+
+help:
+	@echo "make demo      create .venv, install, simulate + validate + summarise a small dataset"
+	@echo "make test      create .venv if needed, run the test suite (without slow tests)"
+	@echo "make test-all  the whole suite, slow tests included"
+	@echo "make bench     run the benchmarks in bench/"
+	@echo "make lint      ruff"
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[all,dev]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+node_modules/.installed: package.json package-lock.json
+	npm ci --no-audit --no-fund --loglevel=error
+	touch node_modules/.installed
+
+node: node_modules/.installed
+
+test: $(STAMP) node
+	@$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS); rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "pytest collected no tests"; exit 0; fi; exit $$rc
+
+test-all: $(STAMP) node
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+demo: $(STAMP)
+	$(BIN)/cogreward simulate --out $(DEMO)/dataset --subjects 3 --duration-s 120 --seed 0 --overwrite
+	$(BIN)/cogreward validate $(DEMO)/dataset
+	$(BIN)/cogreward info $(DEMO)/dataset
+	@echo
+	@echo "demo outputs:"
+	@echo "  dataset       $(DEMO)/dataset"
+	@echo "  ground truth  $(DEMO)/dataset/derivatives/simulation"
+
+bench: $(STAMP)
+	for f in bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+clean:
+	rm -rf $(DEMO) .pytest_cache

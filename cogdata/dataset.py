@@ -1,0 +1,421 @@
+"""The loader: :class:`Dataset` (the index of a dataset) and :class:`Recording` (its streams).
+
+Opening a :class:`Dataset` reads only the index (folder names, ``participants.tsv``,
+``scans.tsv``), never the signals; each stream of a :class:`Recording` is read when asked for.
+EEG is read through :func:`mne_bids.read_raw_bids` (BrainVision, EEGLAB ``.set``, EDF/BDF, FIF),
+the other streams from their BIDS physio files and the memory-mapped scene frames.
+
+Examples
+--------
+>>> ds = Dataset("path/to/root")                                         # doctest: +SKIP
+>>> rec = ds.recording(subject="03", task="emergencybraking", acq="day", run=1)  # doctest: +SKIP
+>>> raw, events, gaze = rec.eeg(), rec.events(), rec.gaze()              # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import mne
+import numpy as np
+import pandas as pd
+
+from . import io
+from .entities import RecordingKey, check_entity, key_from_filename
+from .errors import DatasetError, StreamNotAvailable
+from .layout import MONTAGE_NAME
+
+logger = logging.getLogger("cogdata")
+
+#: EEG file extensions the loader reads (through mne-bids), in order of preference.
+EEG_EXTENSIONS = (".vhdr", ".set", ".edf", ".bdf", ".fif")
+
+
+@dataclass
+class Window:
+    """All streams of one recording cut to ``[tmin, tmax)`` s on the shared EEG clock."""
+
+    tmin: float
+    tmax: float
+    eeg: mne.io.BaseRaw | None
+    events: pd.DataFrame
+    gaze: pd.DataFrame | None
+    vehicle: pd.DataFrame | None
+    frames: np.ndarray | None
+    frame_times: np.ndarray | None
+
+
+class Recording:
+    """One recording: its EEG and the streams recorded with it.
+
+    Parameters
+    ----------
+    root : path-like
+        The dataset root.
+    key : RecordingKey
+        The recording's entities.
+    eeg_file : path-like
+        The EEG data file (any format mne-bids reads).
+    control, lighting : str | None
+        From ``scans.tsv`` (or the EEG sidecar); None when the dataset does not say.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        key: RecordingKey,
+        eeg_file: str | Path,
+        *,
+        control: str | None = None,
+        lighting: str | None = None,
+    ) -> None:
+        self.root = Path(root)
+        self.key = key
+        self.eeg_file = Path(eeg_file)
+        self._control = control
+        self._lighting = lighting
+
+    def __repr__(self) -> str:
+        cond = ", ".join(c for c in (self.control, self.lighting) if c)
+        return f"<Recording {self.key.label}{' (' + cond + ')' if cond else ''}>"
+
+    # -- metadata -------------------------------------------------------------------------
+    @property
+    def subject(self) -> str:
+        return self.key.subject
+
+    @property
+    def task(self) -> str:
+        return self.key.task
+
+    @cached_property
+    def sidecar(self) -> dict:
+        """The EEG sidecar (``*_eeg.json``)."""
+        return io.read_json(self.key.sidecar_path(self.root, "eeg", ".json"))
+
+    @property
+    def control(self) -> str | None:
+        """``"active"`` or ``"passive"`` (who drove the pedals), if the dataset says."""
+        if self._control is None:
+            path = self.key.sidecar_path(self.root, "eeg", ".json")
+            self._control = io.read_json(path).get("ControlMode") if path.exists() else None
+        return self._control
+
+    @property
+    def lighting(self) -> str | None:
+        """``"day"`` or ``"night"``, if the dataset says."""
+        if self._lighting is None:
+            path = self.key.sidecar_path(self.root, "eeg", ".json")
+            self._lighting = io.read_json(path).get("Lighting") if path.exists() else None
+        return self._lighting
+
+    @property
+    def duration_s(self) -> float | None:
+        """Declared duration (``RecordingDuration`` in the sidecar), in seconds."""
+        value = self.sidecar.get("RecordingDuration")
+        return float(value) if value is not None else None
+
+    def has(self, stream: str) -> bool:
+        """Whether the recording has ``stream`` (``"gaze"``, ``"vehicle"``, ``"frames"``)."""
+        paths = {
+            "eeg": self.eeg_file,
+            "events": self.key.sidecar_path(self.root, "events", ".tsv"),
+            "gaze": self.key.gaze_path(self.root),
+            "vehicle": self.key.vehicle_path(self.root),
+            "frames": self.key.frames_path(self.root),
+        }
+        if stream not in paths:
+            raise ValueError(f"unknown stream {stream!r}; choose from {', '.join(paths)}")
+        return paths[stream].exists()
+
+    def _require(self, stream: str, path: Path) -> None:
+        if not path.exists():
+            raise StreamNotAvailable(
+                path,
+                f"{self.key.label} has no {stream} stream (this dataset has none, or the file "
+                "is missing); check rec.has(...) before asking for it",
+            )
+
+    # -- streams ---------------------------------------------------------------------------
+    def eeg(self, *, preload: bool = False, verbose: bool | str | None = False) -> mne.io.BaseRaw:
+        """Read the EEG with :func:`mne_bids.read_raw_bids` (montage set, events as annotations).
+
+        Raises :class:`~cogdata.errors.DatasetError` naming the file when the header and the
+        sidecar disagree on the sampling rate, the sample count does not match the declared
+        duration (a truncated file), or the channels table is missing.
+        """
+        import mne_bids
+
+        path = self.eeg_file
+        channels = self.key.sidecar_path(self.root, "channels", ".tsv")
+        if not channels.exists():
+            raise DatasetError(
+                channels, "missing: every EEG recording needs its channels.tsv; restore it"
+            )
+        bids_path = mne_bids.get_bids_path_from_fname(path)
+        bids_path.update(root=self.root)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                raw = mne_bids.read_raw_bids(bids_path, verbose=verbose)
+        except DatasetError:
+            raise
+        except Exception as exc:  # mne raises many types for broken files
+            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise DatasetError(path, f"cannot be read ({msg}): re-export the recording") from None
+        sidecar_path = self.key.sidecar_path(self.root, "eeg", ".json")
+        if sidecar_path.exists():
+            sidecar = self.sidecar
+            sfreq = sidecar.get("SamplingFrequency")
+            if sfreq is not None and not np.isclose(float(sfreq), raw.info["sfreq"]):
+                raise DatasetError(
+                    sidecar_path,
+                    f"SamplingFrequency ({float(sfreq):g} Hz) does not match the header of "
+                    f"{path.name} ({raw.info['sfreq']:g} Hz): fix the sidecar or the header",
+                )
+            duration = sidecar.get("RecordingDuration")
+            if duration is not None:
+                expected = int(round(float(duration) * raw.info["sfreq"])) + 1
+                if abs(raw.n_times - expected) > 1:
+                    raise DatasetError(
+                        path,
+                        f"holds {raw.n_times} samples but {sidecar_path.name} declares "
+                        f"{float(duration):g} s ({expected} samples): the file is truncated or "
+                        "the sidecar is wrong; re-export the recording",
+                    )
+        if raw.n_times < 2:
+            raise DatasetError(path, "is empty (no samples): re-export the recording")
+        if raw.get_montage() is None:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                raw.set_montage(MONTAGE_NAME, match_case=False, on_missing="ignore")
+            logger.info("%s: no electrodes.tsv; set the %s template", path.name, MONTAGE_NAME)
+        if preload:
+            raw.load_data(verbose=verbose)
+            data = raw.get_data(picks="eeg")
+            if not np.all(np.isfinite(data)):
+                ch = raw.ch_names[int(np.flatnonzero(~np.isfinite(data).all(axis=1))[0])]
+                raise DatasetError(path, f"holds NaN or inf samples (channel {ch}): re-export it")
+        return raw
+
+    def events(self) -> pd.DataFrame:
+        """The ``events.tsv`` table (onsets in s on the EEG clock)."""
+        path = self.key.sidecar_path(self.root, "events", ".tsv")
+        self._require("events", path)
+        return io.read_tsv(path, required=("onset", "duration"))
+
+    def gaze(self) -> pd.DataFrame:
+        """Gaze samples (``timestamp`` s, ``x_coordinate``/``y_coordinate`` px, ``pupil_size``)."""
+        path = self.key.gaze_path(self.root)
+        self._require("gaze", path)
+        df, _ = io.read_physio(path, self.key.gaze_path(self.root, ".json"))
+        return df
+
+    def gaze_sidecar(self) -> dict:
+        path = self.key.gaze_path(self.root, ".json")
+        self._require("gaze", path)
+        return io.read_json(path)
+
+    def vehicle(self) -> pd.DataFrame:
+        """Controls and vehicle state (``timestamp`` s, steering, throttle, brake, speeds...)."""
+        path = self.key.vehicle_path(self.root)
+        self._require("vehicle", path)
+        df, _ = io.read_physio(path, self.key.vehicle_path(self.root, ".json"))
+        return df
+
+    def frames(self) -> np.memmap:
+        """The semantic scene frames, memory-mapped, ``uint8 (N, H, W)``."""
+        path = self.key.frames_path(self.root)
+        self._require("frames", path)
+        arr = io.open_npy(path)
+        if arr.dtype != np.uint8 or arr.ndim != 3:
+            raise DatasetError(path, f"must be uint8 (N, H, W), found {arr.dtype} {arr.shape}")
+        return arr
+
+    def frames_sidecar(self) -> dict:
+        path = self.key.frames_path(self.root, ".json")
+        self._require("frames", path)
+        return io.read_json(path)
+
+    def frame_times(self) -> np.ndarray:
+        """Onset (s, EEG clock) of each frame, from ``frames.tsv``."""
+        path = self.key.frames_index_path(self.root)
+        self._require("frames", path)
+        index = io.read_tsv(path, required=("frame", "onset"))
+        return index["onset"].to_numpy(dtype=float)
+
+    def frame_at(self, t: float | np.ndarray) -> np.ndarray:
+        """Index of the frame on display at time ``t`` (the last frame with onset <= t)."""
+        times = self.frame_times()
+        return np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1)
+
+    def window(self, tmin: float, tmax: float, *, load_eeg: bool = True) -> Window:
+        """Cut every stream of the recording to ``[tmin, tmax)`` seconds, aligned."""
+        if not tmax > tmin:
+            raise ValueError(f"window needs tmax > tmin, got [{tmin}, {tmax})")
+        eeg = None
+        if load_eeg:
+            raw = self.eeg()
+            last = raw.times[-1]
+            if tmin < 0 or tmin >= last:
+                raise ValueError(
+                    f"window [{tmin}, {tmax}) is outside {self.key.label} (0-{last:g} s)"
+                )
+            eeg = (
+                raw.copy().crop(tmin, min(tmax, last), include_tmax=False).load_data(verbose=False)
+            )
+        ev = self.events()
+        ev = ev[(ev["onset"] >= tmin) & (ev["onset"] < tmax)].reset_index(drop=True)
+
+        def cut(df: pd.DataFrame | None) -> pd.DataFrame | None:
+            if df is None:
+                return None
+            keep = (df["timestamp"] >= tmin) & (df["timestamp"] < tmax)
+            return df[keep].reset_index(drop=True)
+
+        gaze = cut(self.gaze()) if self.has("gaze") else None
+        vehicle = cut(self.vehicle()) if self.has("vehicle") else None
+        frames = frame_times = None
+        if self.has("frames"):
+            times = self.frame_times()
+            sel = np.flatnonzero((times >= tmin) & (times < tmax))
+            frames = np.asarray(self.frames()[sel]) if len(sel) else None
+            frame_times = times[sel]
+        return Window(tmin, tmax, eeg, ev, gaze, vehicle, frames, frame_times)
+
+
+class Dataset:
+    """A multimodal driving EEG dataset (BIDS raw dataset plus scene frames).
+
+    Opening it reads the index only: subject folders, ``participants.tsv`` and the
+    ``scans.tsv`` of each subject.
+
+    Parameters
+    ----------
+    root : path-like
+        The dataset root (the folder with ``dataset_description.json``).
+    """
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise DatasetError(self.root, "is not a folder: pass the dataset root")
+        desc = self.root / "dataset_description.json"
+        if not desc.exists():
+            raise DatasetError(desc, "missing: this is not a BIDS dataset root (pass the root)")
+        self.description = io.read_json(desc)
+        self._recordings = self._index()
+
+    def _index(self) -> list[Recording]:
+        recordings = []
+        for sub_dir in sorted(self.root.glob("sub-*")):
+            if not sub_dir.is_dir():
+                continue
+            subject = check_entity("subject", sub_dir.name[4:], where=sub_dir)
+            conditions: dict[str, tuple[str | None, str | None]] = {}
+            scans_path = sub_dir / f"sub-{subject}_scans.tsv"
+            if scans_path.exists():
+                scans = io.read_tsv(scans_path, required=("filename",))
+                for _, row in scans.iterrows():
+                    conditions[Path(str(row["filename"])).name] = (
+                        row.get("control") if isinstance(row.get("control"), str) else None,
+                        row.get("lighting") if isinstance(row.get("lighting"), str) else None,
+                    )
+            found: dict[RecordingKey, Path] = {}
+            for ext in EEG_EXTENSIONS:
+                for path in sorted((sub_dir / "eeg").glob(f"sub-*_eeg{ext}")):
+                    key = key_from_filename(path)
+                    found.setdefault(key, path)
+            for key, path in sorted(found.items()):
+                control, lighting = conditions.get(path.name, (None, None))
+                recordings.append(
+                    Recording(self.root, key, path, control=control, lighting=lighting)
+                )
+        return recordings
+
+    def __repr__(self) -> str:
+        return (
+            f"<Dataset {self.description.get('Name', self.root.name)!r}: "
+            f"{len(self.subjects)} subjects, {len(self._recordings)} recordings>"
+        )
+
+    def __len__(self) -> int:
+        return len(self._recordings)
+
+    def __iter__(self):
+        return iter(self._recordings)
+
+    @property
+    def subjects(self) -> list[str]:
+        return sorted({r.subject for r in self._recordings})
+
+    @property
+    def tasks(self) -> list[str]:
+        return sorted({r.task for r in self._recordings})
+
+    @cached_property
+    def participants(self) -> pd.DataFrame:
+        """``participants.tsv`` (empty table with a ``participant_id`` column if absent)."""
+        path = self.root / "participants.tsv"
+        if not path.exists():
+            return pd.DataFrame({"participant_id": [f"sub-{s}" for s in self.subjects]})
+        return io.read_tsv(path, required=("participant_id",))
+
+    def recordings(
+        self,
+        *,
+        subject: str | list[str] | None = None,
+        task: str | None = None,
+        acq: str | None = None,
+        run: int | None = None,
+        control: str | None = None,
+        lighting: str | None = None,
+    ) -> list[Recording]:
+        """Recordings matching every given filter (``None`` matches all)."""
+        subjects = [subject] if isinstance(subject, str) else subject
+        out = []
+        for rec in self._recordings:
+            if subjects is not None and rec.subject not in subjects:
+                continue
+            if task is not None and rec.task != task:
+                continue
+            if acq is not None and rec.key.acq != acq:
+                continue
+            if run is not None and rec.key.run != int(run):
+                continue
+            if control is not None and rec.control != control:
+                continue
+            if lighting is not None and (rec.lighting or rec.key.acq) != lighting:
+                continue
+            out.append(rec)
+        return out
+
+    def recording(
+        self, *, subject: str, task: str, acq: str | None = None, run: int | None = None
+    ) -> Recording:
+        """The one recording with these entities."""
+        matches = self.recordings(subject=subject, task=task, acq=acq, run=run)
+        if len(matches) != 1:
+            what = RecordingKey(subject, task, acq, run).label
+            if not matches:
+                raise KeyError(f"no recording {what} in {self.root}")
+            raise KeyError(
+                f"{len(matches)} recordings match {what}: give acq and run "
+                f"({', '.join(m.key.label for m in matches)})"
+            )
+        return matches[0]
+
+    def trials(self, **kwargs):
+        """A lazy, torch-compatible view over trials; see :class:`cogdata.trials.TrialDataset`."""
+        from .trials import TrialDataset
+
+        filters = {
+            k: kwargs.pop(k)
+            for k in ("subject", "task", "acq", "control", "lighting")
+            if k in kwargs
+        }
+        return TrialDataset(self.recordings(**filters), **kwargs)

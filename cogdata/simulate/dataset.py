@@ -1,0 +1,463 @@
+"""Simulate a whole dataset with known ground truth (``cogreward simulate``).
+
+For each participant and session of the study this drives the scenario
+(:mod:`cogdata.scene.scenario`), renders the driver's semantic view
+(:mod:`cogdata.scene.render`), simulates gaze (:mod:`cogdata.scene.gaze`) and EEG
+(:mod:`cogdata.simulate.eeg`), and writes everything in the dataset layout through
+:mod:`cogdata.writer`. What was injected is written to ``derivatives/simulation/``:
+``recordings.tsv`` (bad channels), ``artifacts.tsv`` (artifact intervals), ``trials.tsv``
+(P3 amplitude and latency, reaction time, gaze, ERP class per trial) and ``simulation.json``
+(seed and every parameter).
+
+The P3 model (all parameters in :class:`SimulationConfig`):
+
+* amplitude at Pz (uV, average reference) =
+  ``base(control) * (1 - gain/2 + gain * criticality) + N(0, trial_sd)``, where ``base`` is
+  larger for active than passive driving and ``criticality`` in [0, 1] is a function of the gap
+  and time-to-collision at brake onset, so that it is visible in the scene frames;
+* peak latency (s) = ``base + slope * (reaction_time - subject's mean RT) + N(0, sd)``,
+  clipped to a plausible window; passive trials (no response) use the subject's mean RT;
+* ERP class: ``high`` when the amplitude is at or above ``erp_class_threshold_uv``.
+
+Determinism: every recording draws from its own ``numpy`` generator seeded by
+``(seed, subject index, session index)``, so the bytes written do not depend on ``n_jobs``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import logging
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mne
+import numpy as np
+import pandas as pd
+
+from .. import io
+from ..entities import RecordingKey
+from ..layout import (
+    EVENT_BRAKE_ONSET,
+    EVENT_RESPONSE,
+    FRAME_RATE,
+    LINE_FREQ,
+    SIMULATION_DERIVATIVE,
+    STUDY_SESSIONS,
+    VEHICLE_SFREQ,
+)
+from ..provenance import package_versions
+from ..schemas_io import column_descriptions
+from ..writer import RecordingData, update_scans, write_dataset_files, write_recording
+
+logger = logging.getLogger("cogdata")
+
+TASK_DESCRIPTIONS = {
+    "emergencybraking": "Follow the lead vehicle; it brakes without warning every 4-7 s and the "
+    "participant (active) or an automated system (passive) brakes in response.",
+    "leftturn": "Drive a winding road with left bends and oncoming traffic.",
+}
+
+
+@dataclass
+class SimulationConfig:
+    """Every parameter of a simulated dataset (defaults follow the study's design).
+
+    Parameters
+    ----------
+    n_subjects : int
+        Participants.
+    seed : int
+        Master seed.
+    duration_s : float
+        Seconds per recording (the study: ~6 minutes).
+    sessions : {"all", "braking"}
+        ``all``: the study's five sessions (emergency braking active/passive x day/night, left
+        turn active day); ``braking``: the four emergency-braking sessions only.
+    p3_active_uv, p3_passive_uv : float
+        Mean P3 amplitude at Pz (uV, average reference) at criticality 0.5.
+    p3_criticality_gain : float
+        How strongly criticality scales the amplitude (0: not at all; 1: from 0.5x to 1.5x).
+    p3_trial_sd_uv : float
+        Trial-to-trial amplitude noise (uV).
+    p3_latency_base_s, p3_latency_rt_slope, p3_latency_sd_s : float
+        Peak latency at the subject's mean RT; extra latency per s of RT; jitter.
+    p3_latency_range_s : tuple of float
+        Latencies are clipped to this window.
+    erp_class_threshold_uv : float
+        True class ``high`` at or above this amplitude.
+    rt_mean_s, rt_subject_sd_s : float
+        Population mean of the subjects' mean reaction times, and its spread.
+    """
+
+    n_subjects: int = 2
+    seed: int = 0
+    duration_s: float = 360.0
+    sessions: str = "all"
+    p3_active_uv: float = 8.0
+    p3_passive_uv: float = 4.5
+    p3_criticality_gain: float = 0.8
+    p3_trial_sd_uv: float = 1.0
+    p3_latency_base_s: float = 0.38
+    p3_latency_rt_slope: float = 0.45
+    p3_latency_sd_s: float = 0.015
+    p3_latency_range_s: tuple[float, float] = (0.29, 0.52)
+    erp_class_threshold_uv: float = 6.0
+    rt_mean_s: float = 0.55
+    rt_subject_sd_s: float = 0.06
+    first_date: str = "2025-03-03T09:00:00+00:00"
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if int(self.n_subjects) < 1:
+            raise ValueError(f"--subjects must be >= 1, got {self.n_subjects}")
+        if not float(self.duration_s) >= 20:
+            raise ValueError(
+                f"--duration-s must be >= 20 s (a few braking trials), got {self.duration_s}"
+            )
+        if self.sessions not in ("all", "braking"):
+            raise ValueError(f"--sessions must be 'all' or 'braking', got {self.sessions!r}")
+
+    def session_list(self) -> list[tuple[str, str, str]]:
+        if self.sessions == "braking":
+            return [s for s in STUDY_SESSIONS if s[0] == "emergencybraking"]
+        return list(STUDY_SESSIONS)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["p3_latency_range_s"] = list(self.p3_latency_range_s)
+        return d
+
+
+def _rng(seed: int, *keys: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([int(seed), *map(int, keys)]))
+
+
+def _subject_label(index: int) -> str:
+    return f"{index + 1:02d}"
+
+
+def draw_participant(config: SimulationConfig, index: int) -> dict:
+    """Demographics and traits of participant ``index`` (deterministic in the seed)."""
+    rng = _rng(config.seed, index)
+    age = int(rng.integers(19, 46))
+    return {
+        "participant_id": f"sub-{_subject_label(index)}",
+        "age": age,
+        "sex": str(rng.choice(["F", "M"])),
+        "license_years": int(min(age - 18, max(1, round(rng.gamma(2.0, 3.0))))),
+        "dsi_perceptual_motor": round(float(np.clip(rng.normal(3.4, 0.5), 1, 5)), 2),
+        "dsi_safety": round(float(np.clip(rng.normal(3.8, 0.5), 1, 5)), 2),
+        "excluded": False,
+        "exclusion_reason": None,
+        "_rt_mean_s": float(
+            np.clip(rng.normal(config.rt_mean_s, config.rt_subject_sd_s), 0.35, 0.85)
+        ),
+    }
+
+
+def p3_for_trials(
+    trials: pd.DataFrame, control: str, rt_mean_s: float, config: SimulationConfig,
+    rng: np.random.Generator,
+) -> pd.DataFrame:  # fmt: skip
+    """Decide the P3 amplitude (uV), latency (s) and ERP class of each brake trial."""
+    base = config.p3_active_uv if control == "active" else config.p3_passive_uv
+    crit = trials["criticality"].to_numpy(dtype=float)
+    g = config.p3_criticality_gain
+    amplitude = base * (1 - g / 2 + g * crit) + rng.normal(0, config.p3_trial_sd_uv, len(trials))
+    rt = trials["reaction_time_s"].to_numpy(dtype=float)
+    rt_eff = np.where(np.isfinite(rt), rt, rt_mean_s)
+    latency = (
+        config.p3_latency_base_s
+        + config.p3_latency_rt_slope * (rt_eff - rt_mean_s)
+        + rng.normal(0, config.p3_latency_sd_s, len(trials))
+    )
+    latency = np.clip(latency, *config.p3_latency_range_s)
+    out = pd.DataFrame(
+        {
+            "onset_s": trials["onset_s"].to_numpy(dtype=float),
+            "p3_amplitude_uv": np.round(amplitude, 4),
+            "p3_latency_s": np.round(latency, 4),
+        }
+    )
+    out["erp_class"] = np.where(out["p3_amplitude_uv"] >= config.erp_class_threshold_uv,
+                                "high", "low")  # fmt: skip
+    return out
+
+
+def _events_table(trials: pd.DataFrame, event_type: str) -> pd.DataFrame:
+    base = pd.DataFrame(
+        {
+            "onset": trials["onset_s"].to_numpy(dtype=float),
+            "duration": 0.0,
+            "trial_type": event_type,
+            "trial": trials["trial"].astype(int).to_numpy(),
+            "reaction_time": trials["reaction_time_s"].to_numpy(dtype=float),
+            "lead_speed": trials["lead_speed_mps"].to_numpy(dtype=float),
+            "gap_m": trials["gap_m"].to_numpy(dtype=float),
+        }
+    )
+    if event_type != EVENT_BRAKE_ONSET:
+        return base
+    responded = trials["response_s"].notna().to_numpy()
+    resp = base[responded].copy()
+    resp["onset"] = trials.loc[responded, "response_s"].to_numpy(dtype=float)
+    resp["trial_type"] = EVENT_RESPONSE
+    out = pd.concat([base, resp], ignore_index=True)
+    out = out.sort_values(["onset", "trial"], kind="stable").reset_index(drop=True)
+    for col in ("reaction_time", "lead_speed", "gap_m"):
+        out[col] = out[col].round(4)
+    return out
+
+
+_VEHICLE_RENAME = {
+    "time_s": "timestamp", "ego_speed_mps": "ego_speed", "lead_speed_mps": "lead_speed",
+    "gap_m": "gap", "ttc_s": "ttc", "ego_x_m": "ego_x", "ego_y_m": "ego_y",
+    "ego_heading_rad": "ego_heading", "lead_x_m": "lead_x", "lead_y_m": "lead_y",
+    "lead_heading_rad": "lead_heading",
+}  # fmt: skip
+
+
+def simulate_recording(
+    config: SimulationConfig, participant: dict, subject_index: int, session_index: int,
+    subject_eeg,
+) -> tuple[RecordingData, dict]:  # fmt: skip
+    """Simulate one recording; return it (ready to write) and its ground truth."""
+    from ..scene import SemanticRenderer, render_frames, simulate_drive, simulate_gaze
+    from .eeg import make_info, simulate_eeg
+
+    task, control, lighting = config.session_list()[session_index]
+    rng = _rng(config.seed, subject_index, session_index + 1)
+    subject = _subject_label(subject_index)
+    key = RecordingKey(subject, task, lighting, 1)
+    rt_mean = participant["_rt_mean_s"]
+
+    drive = simulate_drive(task, control, lighting, config.duration_s, rng, rt_mean_s=rt_mean)
+    renderer = SemanticRenderer()
+    frames, frame_times = render_frames(drive, renderer, frame_rate=FRAME_RATE)
+    gaze = simulate_gaze(drive, renderer, rng)
+    trials = drive.trials.reset_index(drop=True)
+    braking = drive.event_type == EVENT_BRAKE_ONSET
+    if braking:
+        p3 = p3_for_trials(trials, control, rt_mean, config, rng)
+        erp_events = p3[["onset_s", "p3_amplitude_uv", "p3_latency_s"]]
+    else:
+        p3 = None
+        erp_events = pd.DataFrame(columns=["onset_s", "p3_amplitude_uv", "p3_latency_s"])
+    eeg = simulate_eeg(
+        duration_s=config.duration_s, erp_events=erp_events, blinks=gaze.blinks,
+        saccades=gaze.saccades, rng=rng, subject=subject_eeg,
+    )  # fmt: skip
+    info = make_info()
+    raw = mne.io.RawArray(eeg.data, info, verbose=False)
+    date = dt.datetime.fromisoformat(config.first_date) + dt.timedelta(
+        days=subject_index, hours=session_index
+    )
+    raw.set_meas_date(date)
+    raw.info["line_freq"] = LINE_FREQ
+
+    vehicle = drive.vehicle.rename(columns=_VEHICLE_RENAME)
+    rec = RecordingData(
+        key=key,
+        control=control,
+        lighting=lighting,
+        raw=raw,
+        events=_events_table(trials, drive.event_type),
+        gaze=gaze.samples,
+        vehicle=vehicle,
+        vehicle_sfreq=VEHICLE_SFREQ,
+        frames=frames,
+        frame_times=frame_times,
+        frame_rate=FRAME_RATE,
+        camera=dataclasses.asdict(renderer.camera),
+        task_description=TASK_DESCRIPTIONS[task],
+        eeg_sidecar_extra={"Manufacturer": "simulated (cognitive-reward simulator)"},
+    )
+    ents = {"subject": subject, "task": task, "acq": lighting, "run": 1}
+    bad = eeg.bad_channels
+    truth_rec = {
+        **ents,
+        "control": control,
+        "bad_channels": ",".join(bad) if bad else None,
+        "bad_channel_kinds": ",".join(bad.values()) if bad else None,
+        "n_trials": len(trials),
+        "n_gaze_away": int((~np.asarray(gaze.gaze_on_lead, bool)).sum()) if braking else 0,
+        "duration_s": float(config.duration_s),
+    }
+    artifacts = eeg.artifacts.copy()
+    for k, v in reversed(ents.items()):
+        artifacts.insert(0, k, v)
+    truth_trials = None
+    if braking:
+        truth_trials = pd.DataFrame(
+            {
+                **{k: [v] * len(trials) for k, v in ents.items()},
+                "control": control,
+                "trial": trials["trial"].astype(int).to_numpy(),
+                "onset_s": trials["onset_s"].round(4).to_numpy(),
+                "p3_amplitude_uv": p3["p3_amplitude_uv"].to_numpy(),
+                "p3_latency_s": p3["p3_latency_s"].to_numpy(),
+                "reaction_time_s": trials["reaction_time_s"].round(4).to_numpy(),
+                "criticality": trials["criticality"].round(4).to_numpy(),
+                "gap_m": trials["gap_m"].round(4).to_numpy(),
+                "ttc_s": trials["ttc_s"].round(4).to_numpy(),
+                "gaze_on_lead": np.asarray(gaze.gaze_on_lead, bool),
+                "erp_class": p3["erp_class"].to_numpy(),
+            }
+        )
+    return rec, {"recording": truth_rec, "artifacts": artifacts, "trials": truth_trials}
+
+
+def _simulate_subject(config: SimulationConfig, subject_index: int, work: Path) -> dict:
+    """Simulate and write every session of one participant into its own scratch BIDS root."""
+    from .eeg import draw_subject
+
+    mne.set_log_level("WARNING")
+    participant = draw_participant(config, subject_index)
+    subject_eeg = draw_subject(_rng(config.seed, subject_index, 0), params=None)
+    scratch = work / f"sub-{_subject_label(subject_index)}"
+    truths = {"recording": [], "artifacts": [], "trials": []}
+    conditions = {}
+    for session_index in range(len(config.session_list())):
+        rec, truth = simulate_recording(config, participant, subject_index, session_index,
+                                        subject_eeg)  # fmt: skip
+        paths = write_recording(scratch, rec)
+        conditions[f"eeg/{paths[0].name}"] = (rec.control, rec.lighting)
+        for k in truths:
+            if truth[k] is not None:
+                truths[k].append(truth[k])
+    update_scans(scratch, _subject_label(subject_index), conditions)
+    return {
+        "subject_dir": str(scratch / f"sub-{_subject_label(subject_index)}"),
+        "participant": {k: v for k, v in participant.items() if not k.startswith("_")},
+        "recordings": pd.DataFrame(truths["recording"]),
+        "artifacts": pd.concat(truths["artifacts"], ignore_index=True),
+        "trials": pd.concat(truths["trials"], ignore_index=True) if truths["trials"] else None,
+    }
+
+
+def _dataset_readme(config: SimulationConfig) -> str:
+    return (
+        "Simulated multimodal driving EEG dataset (cognitive-reward toolkit)\n"
+        "====================================================================\n\n"
+        f"{config.n_subjects} simulated participants; sessions: "
+        + ", ".join(f"{t} {c} {lt}" for t, c, lt in config.session_list())
+        + f"; {config.duration_s:g} s each.\n\n"
+        "Streams per recording, all on one clock (seconds from the first EEG sample):\n"
+        "- eeg/: 64-channel EEG, 1000 Hz, BrainVision, average reference; events.tsv with\n"
+        "  brake_onset and response rows (trial, reaction_time, lead_speed, gap_m);\n"
+        "- eeg/*_recording-eye1_physio.tsv.gz: gaze on the display (pixels), pupil (mm),\n"
+        "  120 Hz;\n"
+        "- beh/*_recording-vehicle_physio.tsv.gz: steering, pedals and vehicle state, 100 Hz;\n"
+        "- scene/ (not BIDS, see .bidsignore): semantic segmentation frames of the driver's view,\n"
+        "  uint8 (N, H, W) .npy with a frames.tsv index of onsets.\n\n"
+        "Control mode (active/passive) is a column of sub-*_scans.tsv and the ControlMode field\n"
+        "of each _eeg.json. The injected ground truth (bad channels, artifacts, P3 amplitude and\n"
+        "latency, reaction times, gaze, ERP class) is in derivatives/simulation/.\n"
+    )
+
+
+def simulate_dataset(
+    out: str | Path,
+    config: SimulationConfig | None = None,
+    *,
+    n_jobs: int = 1,
+    overwrite: bool = False,
+    progress: bool = False,
+) -> Path:
+    """Simulate a dataset into ``out`` (created atomically: nothing appears if it fails).
+
+    Parameters
+    ----------
+    out : path-like
+        The dataset root to create.
+    config : SimulationConfig
+        Parameters (defaults: 2 subjects, seed 0, 360 s recordings, all sessions).
+    n_jobs : int
+        Participants simulated in parallel (joblib processes).
+    overwrite : bool
+        Replace ``out`` if it exists (only once the new dataset is complete).
+    progress : bool
+        Show a progress bar over participants.
+
+    Returns
+    -------
+    pathlib.Path
+        The dataset root.
+    """
+    from joblib import Parallel, delayed
+
+    config = config or SimulationConfig()
+    out = Path(out)
+    started = time.perf_counter()
+    with io.atomic_dir(out, overwrite=overwrite) as tmp:
+        work = tmp / ".work"
+        jobs = (delayed(_simulate_subject)(config, i, work) for i in range(config.n_subjects))
+        results = Parallel(n_jobs=n_jobs, return_as="generator")(jobs)
+        if progress:
+            from tqdm import tqdm
+
+            results = tqdm(results, total=config.n_subjects, desc="simulate", unit="subject")
+        results = list(results)
+        for res in results:
+            shutil.move(res["subject_dir"], tmp / Path(res["subject_dir"]).name)
+        shutil.rmtree(work)
+        participants = pd.DataFrame([r["participant"] for r in results])
+        write_dataset_files(
+            tmp,
+            name="Simulated driving EEG: emergency braking and left turns",
+            participants=participants,
+            readme=_dataset_readme(config),
+            generated_by=[
+                {
+                    "Name": "cognitive-reward simulator",
+                    "Version": package_versions()["cognitive-reward"],
+                }
+            ],  # fmt: skip
+        )
+        _write_truth(tmp, config, results)
+    logger.info("simulated %s in %.1f s", out, time.perf_counter() - started)
+    return out
+
+
+def _write_truth(root: Path, config: SimulationConfig, results: list[dict]) -> None:
+    deriv = root / "derivatives" / SIMULATION_DERIVATIVE
+    recordings = pd.concat([r["recordings"] for r in results], ignore_index=True)
+    artifacts = pd.concat([r["artifacts"] for r in results], ignore_index=True)
+    trials = [r["trials"] for r in results if r["trials"] is not None]
+    trials = pd.concat(trials, ignore_index=True) if trials else pd.DataFrame()
+    io.write_json(
+        deriv / "dataset_description.json",
+        {
+            "Name": "Ground truth of the simulated dataset",
+            "BIDSVersion": "1.10.0",
+            "DatasetType": "derivative",
+            "GeneratedBy": [
+                {
+                    "Name": "cognitive-reward simulator",
+                    "Version": package_versions()["cognitive-reward"],
+                }
+            ],  # fmt: skip
+        },
+    )
+    for name, table, schema in (
+        ("recordings", recordings, "sim_recordings"),
+        ("artifacts", artifacts, "sim_artifacts"),
+        ("trials", trials, "sim_trials"),
+    ):
+        io.write_tsv(deriv / f"{name}.tsv", table, float_format="%.6g")
+        io.write_json(deriv / f"{name}.json", column_descriptions(schema))
+    io.write_json(
+        deriv / "simulation.json",
+        {
+            "tool": "cogreward simulate",
+            "tool_version": package_versions()["cognitive-reward"],
+            "seed": config.seed,
+            "parameters": config.to_dict(),
+            "versions": package_versions(),
+            "inputs": [],
+            "note": "Run time is not recorded here so that the same seed gives the same bytes.",
+        },
+    )

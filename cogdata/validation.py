@@ -1,0 +1,319 @@
+"""Check a dataset: schemas, and the consistency of every stream on the shared clock.
+
+:func:`validate` returns one :class:`Problem` per problem found (file + what to fix); an empty
+list means the dataset is valid. It never raises for a broken dataset. The official BIDS
+validator (``npx bids-validator``) checks the BIDS part independently; this adds what BIDS
+does not know: the physio columns, the scene frames and the one clock.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import io
+from .dataset import Dataset, Recording
+from .errors import DatasetError
+from .schemas_io import check_json, check_table
+
+logger = logging.getLogger("cogdata")
+
+_ENTITY_PART = re.compile(r"^(?P<key>[a-z]+)-(?P<value>.*)$")
+_SAFE = re.compile(r"^[A-Za-z0-9]+$")
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One problem: the file it is in and what to fix."""
+
+    path: Path
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.message}"
+
+
+class _Collector:
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self.problems: list[Problem] = []
+
+    def add(self, path: Path | str, message: str) -> None:
+        path = Path(path)
+        try:
+            path = path.relative_to(self.root)
+        except ValueError:
+            pass
+        self.problems.append(Problem(path, message))
+
+    def schema_json(self, path: Path, schema: str) -> dict | None:
+        try:
+            obj = io.read_json(path)
+        except DatasetError as exc:
+            self.add(path, exc.message)
+            return None
+        for msg in check_json(obj, schema):
+            self.add(path, f"{msg} (schema {schema})")
+        return obj
+
+    def schema_tsv(self, path: Path, schema: str, *, required=()) -> pd.DataFrame | None:
+        try:
+            df = io.read_tsv(path, required=tuple(required))
+        except DatasetError as exc:
+            self.add(path, exc.message)
+            return None
+        for msg in check_table(df, schema):
+            self.add(path, msg)
+        return df
+
+
+def _check_names(root: Path, col: _Collector) -> None:
+    """Entity values in every file and folder name must be alphanumeric and stay inside root."""
+    real_root = root.resolve()
+    for path in sorted(root.rglob("*")):
+        rel = path.relative_to(root)
+        if rel.parts and rel.parts[0] in ("derivatives", "sourcedata", "code", ".git"):
+            continue
+        if path.is_symlink() and not path.resolve().is_relative_to(real_root):
+            col.add(path, "is a link that points outside the dataset root: copy the file in")
+        if not path.name.startswith("sub-"):
+            continue
+        stem = path.name.split(".", 1)[0]
+        parts = stem.split("_") if path.is_file() else [stem]
+        if path.is_file():
+            parts = parts[:-1]  # the suffix
+        for part in parts:
+            m = _ENTITY_PART.match(part)
+            if not m or not _SAFE.match(m["value"]):
+                col.add(
+                    path,
+                    f"entity {part!r} is not <key>-<alphanumeric label>: labels may only use "
+                    "[A-Za-z0-9]; rename the file",
+                )
+                break
+
+
+def _check_timestamps(col: _Collector, path: Path, df: pd.DataFrame, meta: dict,
+                      duration: float | None, what: str) -> None:  # fmt: skip
+    ts = pd.to_numeric(df.get("timestamp"), errors="coerce") if "timestamp" in df else None
+    if ts is None or ts.isna().any():
+        col.add(path, f"{what}: timestamp column missing or not numeric: write seconds")
+        return
+    t = ts.to_numpy()
+    if len(t) == 0:
+        col.add(path, f"{what}: no samples: the stream is empty, re-export it")
+        return
+    diffs = np.diff(t)
+    if np.any(diffs <= 0):
+        i = int(np.flatnonzero(diffs <= 0)[0])
+        col.add(
+            path,
+            f"{what}: timestamps are not strictly increasing (sample {i + 1}: "
+            f"{t[i]:.4f} -> {t[i + 1]:.4f} s): sort the samples or fix the clock",
+        )
+    sfreq = meta.get("SamplingFrequency")
+    if isinstance(sfreq, int | float) and len(t) > 2 and np.all(diffs > 0):
+        step = float(np.median(diffs))
+        if not np.isclose(step, 1.0 / sfreq, rtol=0.02):
+            col.add(
+                path,
+                f"{what}: median sample interval {step:.5f} s does not match "
+                f"SamplingFrequency {sfreq:g} Hz in the JSON sidecar",
+            )
+    start = meta.get("StartTime")
+    if isinstance(start, int | float) and not np.isclose(start, t[0], atol=1e-3):
+        col.add(path, f"{what}: StartTime {start:g} s differs from the first timestamp {t[0]:g} s")
+    if t[0] < -1e-6:
+        col.add(path, f"{what}: starts before the first EEG sample ({t[0]:g} s): one clock only")
+    if duration is not None and t[-1] > duration + 0.05:
+        col.add(
+            path,
+            f"{what}: runs to {t[-1]:.3f} s, past the end of the EEG ({duration:.3f} s): "
+            "all streams must be on the EEG clock",
+        )
+
+
+def _check_eeg(col: _Collector, rec: Recording, *, read_signals: bool) -> float | None:
+    """Check the EEG of one recording; return its duration in s (or None if unreadable)."""
+    root = rec.root
+    sidecar_path = rec.key.sidecar_path(root, "eeg", ".json")
+    if sidecar_path.exists():
+        col.schema_json(sidecar_path, "eeg_sidecar")
+    else:
+        col.add(sidecar_path, "missing: every EEG recording needs its _eeg.json sidecar")
+    channels_path = rec.key.sidecar_path(root, "channels", ".tsv")
+    if channels_path.exists():
+        col.schema_tsv(channels_path, "channels")
+    if rec.eeg_file.suffix == ".vhdr":
+        data_file = rec.eeg_file.with_suffix(".eeg")
+        if data_file.exists() and data_file.stat().st_size == 0:
+            col.add(data_file, "is empty (no samples): re-export the recording")
+            return None
+    try:
+        raw = rec.eeg()
+    except DatasetError as exc:
+        col.add(exc.path or rec.eeg_file, exc.message)
+        return None
+    n_ch = len(raw.ch_names)
+    if rec.eeg_file.suffix == ".vhdr":
+        data_file = rec.eeg_file.with_suffix(".eeg")
+        bytes_per = {"IEEE_FLOAT_32": 4, "INT_16": 2, "INT_32": 4}
+        fmt = next((f for f in bytes_per if f in rec.eeg_file.read_text(errors="ignore")), None)
+        if fmt and data_file.exists() and data_file.stat().st_size % (n_ch * bytes_per[fmt]):
+            col.add(
+                data_file,
+                f"size {data_file.stat().st_size} B is not a whole number of {n_ch}-channel "
+                f"{fmt} samples: the file is truncated; re-export it",
+            )
+    if raw.n_times < 2:
+        col.add(rec.eeg_file, "is empty (no samples): re-export the recording")
+        return None
+    if read_signals:
+        chunk = int(raw.info["sfreq"] * 60)
+        for start in range(0, raw.n_times, chunk):
+            block = raw.get_data(start=start, stop=min(start + chunk, raw.n_times))
+            if not np.all(np.isfinite(block)):
+                bad = np.flatnonzero(~np.isfinite(block).all(axis=1))
+                t = (start + int(np.flatnonzero(~np.isfinite(block[bad[0]]))[0])) / raw.info[
+                    "sfreq"
+                ]
+                col.add(
+                    rec.eeg_file,
+                    f"holds NaN/inf samples (channel {raw.ch_names[bad[0]]}, first at {t:.3f} s): "
+                    "fill or cut them before writing",
+                )
+                break
+    return float(raw.times[-1] + 1.0 / raw.info["sfreq"])
+
+
+def _check_recording(col: _Collector, rec: Recording, *, read_signals: bool) -> None:
+    root = rec.root
+    duration = _check_eeg(col, rec, read_signals=read_signals)
+    # events
+    ev_path = rec.key.sidecar_path(root, "events", ".tsv")
+    if ev_path.exists():
+        ev = col.schema_tsv(ev_path, "events", required=("onset", "duration"))
+        if ev is not None and duration is not None and len(ev):
+            onset = pd.to_numeric(ev["onset"], errors="coerce")
+            dur = pd.to_numeric(ev["duration"], errors="coerce").fillna(0)
+            late = onset + dur > duration
+            if late.any():
+                col.add(
+                    ev_path,
+                    f"{int(late.sum())} event(s) end after the recording ({duration:.3f} s; "
+                    f"first at {float(onset[late].iloc[0]):.3f} s): fix the onsets",
+                )
+    # gaze and vehicle physio
+    for what, tsv, sidecar_schema, samples_schema in (
+        ("gaze", rec.key.gaze_path(root), "physio_eyetrack", "physio_eyetrack_samples"),
+        ("vehicle", rec.key.vehicle_path(root), "physio_vehicle", "physio_vehicle_samples"),
+    ):
+        json_path = tsv.with_name(tsv.name.replace(".tsv.gz", ".json"))
+        if not tsv.exists() and not json_path.exists():
+            continue
+        meta = col.schema_json(json_path, sidecar_schema) if json_path.exists() else None
+        if meta is None:
+            if not json_path.exists():
+                col.add(json_path, f"missing: the {what} physio file needs its JSON sidecar")
+            continue
+        try:
+            df, meta = io.read_physio(tsv, json_path)
+        except DatasetError as exc:
+            col.add(exc.path, exc.message)
+            continue
+        for msg in check_table(df, samples_schema):
+            col.add(tsv, f"{what}: {msg}")
+        _check_timestamps(col, tsv, df, meta, duration, what)
+    # frames
+    npy = rec.key.frames_path(root)
+    index_path = rec.key.frames_index_path(root)
+    if npy.exists() or index_path.exists():
+        try:
+            frames = rec.frames()
+        except DatasetError as exc:
+            col.add(exc.path, exc.message)
+            return
+        sidecar = rec.key.frames_path(root, ".json")
+        meta = col.schema_json(sidecar, "frames_sidecar") if sidecar.exists() else None
+        if meta and list(meta.get("FrameShape", [])) != list(frames.shape[1:]):
+            col.add(sidecar, f"FrameShape {meta['FrameShape']} != frames {list(frames.shape[1:])}")
+        index = col.schema_tsv(index_path, "frames", required=("frame", "onset"))
+        if index is not None:
+            if len(index) != len(frames):
+                col.add(
+                    index_path,
+                    f"indexes {len(index)} frames but {npy.name} holds {len(frames)}: "
+                    "regenerate the index or the frames",
+                )
+            onset = pd.to_numeric(index["onset"], errors="coerce").to_numpy()
+            if len(onset) > 1 and np.any(np.diff(onset) <= 0):
+                col.add(index_path, "frame onsets are not strictly increasing: fix the clock")
+            if duration is not None and len(onset) and onset[-1] > duration + 0.05:
+                col.add(
+                    index_path,
+                    f"frames run to {onset[-1]:.3f} s, past the end of the EEG ({duration:.3f} s)",
+                )
+
+
+def validate(
+    root: str | Path, *, read_signals: bool = True, progress: bool = False
+) -> list[Problem]:
+    """Validate the dataset at ``root``; return the problems found (empty when valid).
+
+    Parameters
+    ----------
+    root : path-like
+        Dataset root.
+    read_signals : bool
+        Also read every EEG sample (to find NaNs); slower.
+    progress : bool
+        Show a progress bar over recordings.
+    """
+    root = Path(root)
+    col = _Collector(root)
+    if not root.is_dir():
+        col.add(root, "is not a folder: pass the dataset root")
+        return col.problems
+    desc = root / "dataset_description.json"
+    if not desc.exists():
+        col.add(desc, "missing: a BIDS dataset root needs dataset_description.json")
+        return col.problems
+    col.schema_json(desc, "dataset_description")
+    _check_names(root, col)
+    try:
+        ds = Dataset(root)
+    except DatasetError as exc:
+        col.add(exc.path or root, exc.message)
+        return col.problems
+    if len(ds) == 0:
+        col.add(root, "holds no EEG recordings (sub-*/eeg/*_eeg.*): nothing to validate")
+    participants = root / "participants.tsv"
+    if participants.exists():
+        table = col.schema_tsv(participants, "participants", required=("participant_id",))
+        if table is not None:
+            listed = {str(p).removeprefix("sub-") for p in table["participant_id"]}
+            for s in sorted(set(ds.subjects) - listed):
+                col.add(participants, f"sub-{s} has data but no row: add it")
+    full_layout = any(r.has("gaze") or r.has("vehicle") or r.has("frames") for r in ds)
+    for sub in ds.subjects:
+        scans = root / f"sub-{sub}" / f"sub-{sub}_scans.tsv"
+        if scans.exists():
+            df = col.schema_tsv(scans, "scans", required=("filename",)) if full_layout else None
+            if df is None and not full_layout:
+                try:
+                    io.read_tsv(scans, required=("filename",))
+                except DatasetError as exc:
+                    col.add(scans, exc.message)
+    recordings = list(ds)
+    if progress:
+        from tqdm import tqdm
+
+        recordings = tqdm(recordings, desc="validate", unit="rec")
+    for rec in recordings:
+        _check_recording(col, rec, read_signals=read_signals)
+    return col.problems

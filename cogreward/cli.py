@@ -1,0 +1,132 @@
+"""``cogreward``: the command line of the toolkit, one subcommand per stage.
+
+Every subcommand takes ``--help``, exits non-zero with a one-line reason on bad input and never
+leaves a half-written output (outputs are written to a temporary name and renamed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from cogdata.errors import DatasetError
+
+logger = logging.getLogger("cogreward")
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from cogdata.simulate import SimulationConfig, simulate_dataset
+
+    config = SimulationConfig(
+        n_subjects=args.subjects,
+        seed=args.seed,
+        duration_s=args.duration_s,
+        sessions=args.sessions,
+    )
+    root = simulate_dataset(
+        args.out, config, n_jobs=args.n_jobs, overwrite=args.overwrite, progress=not args.quiet
+    )
+    print(f"simulated {args.subjects} subject(s) into {root}")
+    print(f"ground truth: {root / 'derivatives' / 'simulation'}")
+    return 0
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from cogdata.validation import validate
+
+    problems = validate(args.root, read_signals=not args.quick, progress=not args.quiet)
+    for problem in problems:
+        print(f"{args.root}/{problem}", file=sys.stdout)
+    if problems:
+        print(f"{len(problems)} problem(s) in {args.root}", file=sys.stderr)
+        return 1
+    print(f"{args.root}: valid")
+    return 0
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    from cogdata.dataset import Dataset
+    from cogdata.info import format_summary
+
+    print(format_summary(Dataset(args.root)))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="cogreward",
+        description="Neuro-cognitive reward modelling in driving: dataset, EEG pipeline, ERP "
+        "statistics, labels, reward model and TD3 benchmark.",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="log more")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser(
+        "simulate",
+        help="write a simulated dataset with known ground truth",
+        description="Simulate a multimodal driving EEG dataset (BIDS + scene frames) with its "
+        "ground truth in derivatives/simulation/. Same seed, same bytes.",
+    )
+    p.add_argument("--out", required=True, type=Path, help="dataset root to create")
+    p.add_argument("--subjects", type=int, default=2, help="number of participants (default 2)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--duration-s", type=float, default=360.0,
+        help="seconds per recording (default 360, the study's ~6 minutes)",
+    )  # fmt: skip
+    p.add_argument(
+        "--sessions", default="all",
+        help="'all' (the study's five sessions) or 'braking' (the four emergency-braking ones)",
+    )  # fmt: skip
+    p.add_argument("--n-jobs", type=int, default=1, help="parallel workers (joblib)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser(
+        "validate",
+        help="check a dataset (schemas, streams, one clock)",
+        description="Validate a dataset: schemas of every sidecar and table, sample counts, "
+        "monotonic timestamps, events and streams inside the recording, frames vs index, safe "
+        "entity labels. Exit 0 when valid, 1 with one line per problem otherwise.",
+    )
+    p.add_argument("root", type=Path, help="dataset root")
+    p.add_argument("--quick", action="store_true", help="do not read every EEG sample")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_validate)
+
+    p = sub.add_parser(
+        "info",
+        help="summarise a dataset",
+        description="Print subjects, tasks, durations, trial counts and disk size.",
+    )
+    p.add_argument("root", type=Path, help="dataset root")
+    p.set_defaults(func=_cmd_info)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        return int(args.func(args) or 0)
+    except DatasetError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except (ValueError, FileNotFoundError, KeyError) as exc:
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
