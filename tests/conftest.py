@@ -1,0 +1,43 @@
+"""Shared fixtures: small simulated datasets, built once per test session."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import mne
+import pytest
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+mne.set_log_level("WARNING")
+
+
+@pytest.fixture(scope="session")
+def sim_root(tmp_path_factory) -> Path:
+    """Two participants, all five sessions, 90 s each (the main truth fixture)."""
+    from cogdata.simulate import SimulationConfig, simulate_dataset
+
+    root = tmp_path_factory.mktemp("sim") / "dataset"
+    simulate_dataset(root, SimulationConfig(n_subjects=2, seed=7, duration_s=90.0))
+    return root
+
+
+@pytest.fixture(scope="session")
+def tiny_root(tmp_path_factory) -> Path:
+    """One participant, the four braking sessions, 30 s each (copied and broken by tests)."""
+    from cogdata.simulate import SimulationConfig, simulate_dataset
+
+    root = tmp_path_factory.mktemp("tiny") / "dataset"
+    simulate_dataset(
+        root, SimulationConfig(n_subjects=1, seed=3, duration_s=30.0, sessions="braking")
+    )
+    return root
+
+
+@pytest.fixture()
+def tiny_copy(tiny_root, tmp_path) -> Path:
+    """A fresh, writable copy of the tiny dataset for one test to break."""
+    dst = tmp_path / "dataset"
+    shutil.copytree(tiny_root, dst)
+    return dst
