@@ -15,6 +15,7 @@ Examples
 from __future__ import annotations
 
 import logging
+import re
 import warnings
 from dataclasses import dataclass
 from functools import cached_property
@@ -92,6 +93,16 @@ class Recording:
     def task(self) -> str:
         return self.key.task
 
+    @property
+    def data_file(self) -> Path:
+        """The file holding the samples (the ``.eeg`` named by a BrainVision header)."""
+        if self.eeg_file.suffix != ".vhdr" or not self.eeg_file.exists():
+            return self.eeg_file
+        match = re.search(r"^DataFile=(.+)$", self.eeg_file.read_text(errors="ignore"), re.M)
+        if match and "/" not in match.group(1) and ".." not in match.group(1):
+            return self.eeg_file.with_name(match.group(1).strip())
+        return self.eeg_file.with_suffix(".eeg")
+
     @cached_property
     def sidecar(self) -> dict:
         """The EEG sidecar (``*_eeg.json``)."""
@@ -101,17 +112,27 @@ class Recording:
     def control(self) -> str | None:
         """``"active"`` or ``"passive"`` (who drove the pedals), if the dataset says."""
         if self._control is None:
-            path = self.key.sidecar_path(self.root, "eeg", ".json")
-            self._control = io.read_json(path).get("ControlMode") if path.exists() else None
+            self._control = self._from_sidecar("ControlMode", "Control mode")
         return self._control
 
     @property
     def lighting(self) -> str | None:
         """``"day"`` or ``"night"``, if the dataset says."""
         if self._lighting is None:
-            path = self.key.sidecar_path(self.root, "eeg", ".json")
-            self._lighting = io.read_json(path).get("Lighting") if path.exists() else None
+            self._lighting = self._from_sidecar("Lighting", "Lighting")
         return self._lighting
+
+    def _from_sidecar(self, key: str, phrase: str) -> str | None:
+        """A condition from the EEG sidecar: a ``key`` field, or ``"<phrase>: <value>."`` in
+        ``TaskDescription`` (how this toolkit writes it, see :mod:`cogdata.writer`)."""
+        path = self.key.sidecar_path(self.root, "eeg", ".json")
+        if not path.exists():
+            return None
+        sidecar = self.sidecar
+        if isinstance(sidecar.get(key), str):
+            return sidecar[key]
+        match = re.search(rf"{phrase}: ([A-Za-z0-9]+)\.", str(sidecar.get("TaskDescription", "")))
+        return match.group(1) if match else None
 
     @property
     def duration_s(self) -> float | None:
@@ -180,15 +201,17 @@ class Recording:
             duration = sidecar.get("RecordingDuration")
             if duration is not None:
                 expected = int(round(float(duration) * raw.info["sfreq"])) + 1
-                if abs(raw.n_times - expected) > 1:
+                # fewer samples than declared: truncated. More is allowed: EDF/BDF pad the
+                # last data record (mne-bids then declares the unpadded duration).
+                if raw.n_times < expected - 1:
                     raise DatasetError(
-                        path,
+                        self.data_file,
                         f"holds {raw.n_times} samples but {sidecar_path.name} declares "
                         f"{float(duration):g} s ({expected} samples): the file is truncated or "
                         "the sidecar is wrong; re-export the recording",
                     )
         if raw.n_times < 2:
-            raise DatasetError(path, "is empty (no samples): re-export the recording")
+            raise DatasetError(self.data_file, "is empty (no samples): re-export the recording")
         if raw.get_montage() is None:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -199,7 +222,9 @@ class Recording:
             data = raw.get_data(picks="eeg")
             if not np.all(np.isfinite(data)):
                 ch = raw.ch_names[int(np.flatnonzero(~np.isfinite(data).all(axis=1))[0])]
-                raise DatasetError(path, f"holds NaN or inf samples (channel {ch}): re-export it")
+                raise DatasetError(
+                    self.data_file, f"holds NaN or inf samples (channel {ch}): re-export it"
+                )
         return raw
 
     def events(self) -> pd.DataFrame:

@@ -106,12 +106,28 @@ def write_tsv(path: str | Path, df: pd.DataFrame, *, float_format: str | None = 
     return write_text(path, _format_table(df, header=True, float_format=float_format))
 
 
-def write_physio(path: str | Path, df: pd.DataFrame, *, float_format: str | None = "%.6g") -> Path:
+def write_physio(
+    path: str | Path, df: pd.DataFrame, *, formats: dict[str, str] | None = None,
+    default_format: str = "%.6g",
+) -> Path:  # fmt: skip
     """Write a headerless gzipped physio TSV (BIDS: the columns are named in the JSON sidecar).
 
-    The gzip header carries no time stamp or file name, so equal data give equal bytes.
+    ``formats`` maps column names to printf formats (e.g. ``{"timestamp": "%.6f"}``); other
+    float columns use ``default_format``. Missing values are written as ``n/a``. The gzip
+    header carries no time stamp or file name, so equal data give equal bytes.
     """
-    data = _format_table(df, header=False, float_format=float_format).encode()
+    formats = formats or {}
+    columns = []
+    for col in df.columns:
+        values = df[col].to_numpy()
+        if values.dtype.kind == "f":
+            text = np.char.mod(formats.get(col, default_format), values).astype(object)
+            text[~np.isfinite(values)] = NA
+        else:
+            text = values.astype(str).astype(object)
+        columns.append(text)
+    lines = ["\t".join(row) for row in zip(*columns, strict=True)] if columns else []
+    data = ("\n".join(lines) + ("\n" if lines else "")).encode()
     with atomic_path(path) as tmp:
         with (
             open(tmp, "wb") as raw,

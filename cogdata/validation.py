@@ -83,10 +83,8 @@ def _check_names(root: Path, col: _Collector) -> None:
             col.add(path, "is a link that points outside the dataset root: copy the file in")
         if not path.name.startswith("sub-"):
             continue
-        stem = path.name.split(".", 1)[0]
-        parts = stem.split("_") if path.is_file() else [stem]
-        if path.is_file():
-            parts = parts[:-1]  # the suffix
+        # entities are the "_"-separated parts before the last one (suffix + extension)
+        parts = path.name.split("_")[:-1] if path.is_file() else [path.name]
         for part in parts:
             m = _ENTITY_PART.match(part)
             if not m or not _SAFE.match(m["value"]):
@@ -183,7 +181,7 @@ def _check_eeg(col: _Collector, rec: Recording, *, read_signals: bool) -> float 
                     "sfreq"
                 ]
                 col.add(
-                    rec.eeg_file,
+                    rec.data_file,
                     f"holds NaN/inf samples (channel {raw.ch_names[bad[0]]}, first at {t:.3f} s): "
                     "fill or cut them before writing",
                 )
@@ -283,7 +281,7 @@ def validate(
     if not desc.exists():
         col.add(desc, "missing: a BIDS dataset root needs dataset_description.json")
         return col.problems
-    col.schema_json(desc, "dataset_description")
+    description = col.schema_json(desc, "dataset_description") or {}
     _check_names(root, col)
     try:
         ds = Dataset(root)
@@ -300,6 +298,9 @@ def validate(
             for s in sorted(set(ds.subjects) - listed):
                 col.add(participants, f"sub-{s} has data but no row: add it")
     full_layout = any(r.has("gaze") or r.has("vehicle") or r.has("frames") for r in ds)
+    version = str(description.get("BIDSVersion", ""))
+    if full_layout and re.match(r"^1\.[0-9]\.", version):
+        col.add(desc, f"BIDSVersion {version}: eye-tracking physio needs BIDS 1.10 or newer")
     for sub in ds.subjects:
         scans = root / f"sub-{sub}" / f"sub-{sub}_scans.tsv"
         if scans.exists():

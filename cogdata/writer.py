@@ -111,11 +111,13 @@ def write_eeg(root: Path, rec: RecordingData) -> Path:
         overwrite=True,
         verbose=False,
     )
+    # The control mode is a column of scans.tsv. It is also stated in the sidecar, but inside
+    # TaskDescription: the official BIDS validator (1.15) forbids extra keys in *_eeg.json
+    # ("additionalProperties": false), so a ControlMode key would fail validation.
     sidecar = {
-        "TaskDescription": rec.task_description,
+        "TaskDescription": f"{rec.task_description} Control mode: {rec.control}. "
+        f"Lighting: {rec.lighting}.",
         "EEGReference": "average",
-        "ControlMode": rec.control,
-        "Lighting": rec.lighting,
         **rec.eeg_sidecar_extra,
     }
     mne_bids.update_sidecar_json(rec.key.bids_path(root, extension=".json"), sidecar, verbose=False)
@@ -140,7 +142,7 @@ def write_gaze(root: Path, rec: RecordingData) -> Path:
         **{c: descr[c] for c in GAZE_COLUMNS},
     }
     tsv = rec.key.gaze_path(root)
-    io.write_physio(tsv, gaze, float_format="%.4f")
+    io.write_physio(tsv, gaze, formats={"timestamp": "%.6f"}, default_format="%.2f")
     io.write_json(rec.key.gaze_path(root, ".json"), meta)
     return tsv
 
@@ -157,7 +159,7 @@ def write_vehicle(root: Path, rec: RecordingData) -> Path:
         **{c: descr[c] for c in VEHICLE_COLUMNS},
     }
     tsv = rec.key.vehicle_path(root)
-    io.write_physio(tsv, veh, float_format="%.5g")
+    io.write_physio(tsv, veh, formats={"timestamp": "%.6f"}, default_format="%.5g")
     io.write_json(rec.key.vehicle_path(root, ".json"), meta)
     return tsv
 

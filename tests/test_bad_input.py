@@ -175,3 +175,14 @@ def test_simulate_failing_halfway_leaves_nothing(tmp_path, monkeypatch):
     with pytest.raises(RuntimeError, match="simulated crash"):
         simulate_dataset(out, SimulationConfig(n_subjects=1, duration_s=20.0, sessions="braking"))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_old_bids_version_is_refused_for_the_multimodal_layout(tiny_copy):
+    path = tiny_copy / "dataset_description.json"
+    desc = json.loads(path.read_text())
+    desc["BIDSVersion"] = "1.9.0"
+    path.write_text(json.dumps(desc))
+    problems = [str(p) for p in cogdata.validate(tiny_copy, read_signals=False)]
+    assert problems == [
+        "dataset_description.json: BIDSVersion 1.9.0: eye-tracking physio needs BIDS 1.10 or newer"
+    ]

@@ -86,7 +86,8 @@ def test_streams_share_one_clock(sim_root):
 def test_passive_has_no_responses(sim_root):
     rec = Dataset(sim_root).recording(subject="01", task="emergencybraking", acq="day", run=1)
     ds = Dataset(sim_root)
-    passive = ds.recordings(subject="01", task="emergencybraking", control="passive")[0]
+    passive = ds.recording(subject="01", task="emergencybraking", acq="day", run=2)
+    assert passive.control == "passive"
     ev = passive.events()
     assert (ev["trial_type"] == "response").sum() == 0
     assert ev["reaction_time"].isna().all()
@@ -110,7 +111,12 @@ def test_official_bids_validator_passes(sim_root):
                           timeout=600)  # fmt: skip
     report = json.loads(proc.stdout.strip().splitlines()[-1] if proc.stdout.strip() else "{}")
     errors = report["issues"]["errors"]
-    assert errors == [], "\n".join(f"{e['key']}: {e['reason']}" for e in errors)
+    detail = [
+        f"{e['key']}: {(f.get('file') or {}).get('relativePath')} {f.get('evidence')}"
+        for e in errors
+        for f in e["files"][:3]
+    ]
+    assert errors == [], "\n".join(detail)
     assert "EEG" in report["summary"]["modalities"]
 
 
@@ -221,7 +227,19 @@ def test_reads_plain_bids_in_other_formats(sim_root, tmp_path):
     for fmt, ext in (("EEGLAB", ".set"), ("EDF", ".edf"), ("BDF", ".bdf"), ("FIF", ".fif")):
         root = tmp_path / fmt
         bp = mne_bids.BIDSPath(subject="05", task="oddball", run=1, datatype="eeg", root=root)
-        mne_bids.write_raw_bids(raw, bp, format=fmt, allow_preload=True, verbose=False)
+        if fmt == "FIF":
+            # BIDS does not list FIF for EEG (mne-bids converts it to BrainVision), but datasets
+            # converted with MNE hold it: write BrainVision, then swap the data file for FIF.
+            mne_bids.write_raw_bids(raw, bp, format="BrainVision", allow_preload=True,
+                                    verbose=False)  # fmt: skip
+            vhdr = bp.copy().update(suffix="eeg", extension=".vhdr").fpath
+            for ext_ in (".vhdr", ".vmrk", ".eeg"):
+                vhdr.with_suffix(ext_).unlink()
+            raw.save(vhdr.with_suffix(".fif"), verbose=False)
+            scans = root / "sub-05" / "sub-05_scans.tsv"
+            scans.write_text(scans.read_text().replace("_eeg.vhdr", "_eeg.fif"))
+        else:
+            mne_bids.write_raw_bids(raw, bp, format=fmt, allow_preload=True, verbose=False)
         ds = Dataset(root)
         (rec,) = ds.recordings()
         assert rec.eeg_file.suffix == ext
@@ -229,7 +247,10 @@ def test_reads_plain_bids_in_other_formats(sim_root, tmp_path):
         loaded = rec.eeg(preload=True)
         assert len(loaded.ch_names) == 64 and loaded.get_montage() is not None
         resolution = 1e-6 if fmt in ("EDF", "BDF") else 1e-9
-        assert np.allclose(loaded.get_data(picks="Pz"), raw.get_data(picks="Pz"), atol=resolution)
+        n = raw.n_times  # EDF/BDF pad the last data record
+        assert loaded.n_times >= n
+        assert np.allclose(loaded.get_data(picks="Pz")[:, :n], raw.get_data(picks="Pz"),
+                           atol=resolution)  # fmt: skip
         assert not rec.has("gaze") and not rec.has("frames")
         with pytest.raises(StreamNotAvailable, match="no gaze stream"):
             rec.gaze()

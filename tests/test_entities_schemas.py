@@ -63,7 +63,7 @@ def test_table_check_finds_each_kind_of_problem():
 
 
 def test_json_check_reports_the_field():
-    problems = check_json({"Name": "x", "BIDSVersion": "1.4.0"}, "dataset_description")
+    problems = check_json({"Name": "x", "BIDSVersion": "v1"}, "dataset_description")
     assert problems and problems[0].startswith("BIDSVersion")
     assert check_json({"Name": "x", "BIDSVersion": "1.10.0"}, "dataset_description") == []
 

@@ -59,8 +59,9 @@ class Lane(ABC):
         xy : numpy.ndarray, shape (..., 2)
             World positions (m).
         max_offset_m : float | None
-            If given, points farther than this from the centreline may be returned as
-            ``(nan, nan)`` instead of their exact coordinates (faster; the renderer uses it).
+            If given, points farther than this from the centreline, or whose foot point lies
+            beyond the lane's ends, may be returned as ``(nan, nan)`` instead of their exact
+            coordinates (faster; the renderer uses it).
 
         Returns
         -------
@@ -86,6 +87,31 @@ class Lane(ABC):
     @abstractmethod
     def heading_at(self, s: np.ndarray | float) -> np.ndarray:
         """Heading of the centreline (rad, counter-clockwise from ``x``) at arc length ``s`` (m)."""
+
+    def near_coordinates(
+        self, xy: np.ndarray, max_offset_m: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Lane coordinates of the points within ``max_offset_m`` of the centreline.
+
+        Parameters
+        ----------
+        xy : numpy.ndarray, shape (N, 2)
+            World positions (m).
+        max_offset_m : float
+            Lateral distance (m) beyond which points are left out.
+
+        Returns
+        -------
+        index : numpy.ndarray of int
+            Which points are near, ascending.
+        s, d : numpy.ndarray
+            Their lane coordinates (m).
+        """
+        s, d = self.local_coordinates(xy, max_offset_m=max_offset_m)
+        s, d = s.reshape(-1), d.reshape(-1)
+        with np.errstate(invalid="ignore"):
+            index = np.flatnonzero(np.abs(d) <= max_offset_m)
+        return index, s[index], d[index]
 
     def curvature_at(self, s: np.ndarray | float, step_m: float = 1.0) -> np.ndarray:
         """Signed curvature of the centreline (1/m, left turns positive) at ``s`` (m).
@@ -127,7 +153,8 @@ class StraightLane(Lane):
         self.heading = float(np.arctan2(self.direction[1], self.direction[0]))
 
     def __repr__(self) -> str:
-        return f"StraightLane(start={self.start.tolist()}, end={self.end.tolist()}, width={self.width})"
+        start, end = self.start.tolist(), self.end.tolist()
+        return f"StraightLane(start={start}, end={end}, width={self.width})"
 
     def local_coordinates(
         self, xy: np.ndarray, max_offset_m: float | None = None
@@ -141,6 +168,17 @@ class StraightLane(Lane):
             s[far] = np.nan
             d[far] = np.nan
         return s.reshape(shape), d.reshape(shape)
+
+    def near_coordinates(
+        self, xy: np.ndarray, max_offset_m: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        pts, _ = _as_points(xy)
+        rel_x = pts[:, 0] - self.start[0]
+        rel_y = pts[:, 1] - self.start[1]
+        ux, uy = self.direction
+        d = rel_y * ux - rel_x * uy
+        index = np.flatnonzero(np.abs(d) <= max_offset_m)
+        return index, rel_x[index] * ux + rel_y[index] * uy, d[index]
 
     def position(self, s: np.ndarray | float, d: np.ndarray | float = 0.0) -> np.ndarray:
         s, d = np.broadcast_arrays(np.asarray(s, dtype=float), np.asarray(d, dtype=float))
@@ -166,9 +204,19 @@ class PolylineLane(Lane):
         Lane width (m).
     cell_m : float
         Cell size (m) of the spatial index used with ``max_offset_m``.
+    heading_blend_m : float
+        :meth:`heading_at` turns linearly across each vertex over this distance either side
+        (at most half of either neighbouring segment): finely sampled curves get a smooth,
+        piecewise-linear heading, sharp corners between long segments stay sharp.
     """
 
-    def __init__(self, points: np.ndarray, width: float = 3.5, cell_m: float = 4.0):
+    def __init__(
+        self,
+        points: np.ndarray,
+        width: float = 3.5,
+        cell_m: float = 2.0,
+        heading_blend_m: float = 5.0,
+    ):
         pts = np.asarray(points, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != 2:
             raise ValueError(f"points must have shape (M, 2), got {pts.shape}")
@@ -188,7 +236,18 @@ class PolylineLane(Lane):
         self.length = float(self.vertex_s[-1])
         self._seg_s0 = self.vertex_s[:-1]
         self._seg_heading = np.unwrap(np.arctan2(self._dir[:, 1], self._dir[:, 0]))
-        self._seg_mid_s = self._seg_s0 + self._seg_len / 2
+        # Heading knots: constant along each segment, linear across each vertex over
+        # +-min(heading_blend_m, half of either neighbouring segment).
+        inner = self.vertex_s[1:-1]
+        blend = np.minimum(
+            np.minimum(self._seg_len[:-1], self._seg_len[1:]) / 2, float(heading_blend_m)
+        )
+        knot_s = np.column_stack([inner - blend, inner + blend]).reshape(-1)
+        knot_h = np.column_stack([self._seg_heading[:-1], self._seg_heading[1:]]).reshape(-1)
+        self._heading_knots = (
+            np.r_[0.0, knot_s, self.length],
+            np.r_[self._seg_heading[0], knot_h, self._seg_heading[-1]],
+        )
         n_seg = len(self._seg_len)
         # Foot-point parameter bounds: the end segments extrapolate beyond the lane's ends.
         self._t_lo = np.zeros(n_seg)
@@ -203,10 +262,12 @@ class PolylineLane(Lane):
             self._t_lo * self._seg_len, self._t_hi * self._seg_len, self._seg_s0.copy(),
         )  # fmt: skip
         self._cell_m = float(cell_m)
+        self._heading_blend_m = float(heading_blend_m)
         self._bands: dict[float, tuple] = {}
 
     def __repr__(self) -> str:
-        return f"PolylineLane({len(self.points)} points, length={self.length:.1f} m, width={self.width})"
+        n = len(self.points)
+        return f"PolylineLane({n} points, length={self.length:.1f} m, width={self.width})"
 
     @classmethod
     def from_curvature(
@@ -217,7 +278,7 @@ class PolylineLane(Lane):
         start_heading_rad: float = 0.0,
         width: float = 3.5,
     ) -> PolylineLane:
-        """Integrate a curvature profile into a lane.
+        """Integrate a curvature profile into a lane (runs of zero curvature become one segment).
 
         Parameters
         ----------
@@ -236,7 +297,10 @@ class PolylineLane(Lane):
         mid = (heading[:-1] + heading[1:]) / 2
         steps = step_m * np.column_stack([np.cos(mid), np.sin(mid)])
         pts = np.asarray(start_xy, dtype=float) + np.vstack([[0.0, 0.0], np.cumsum(steps, 0)])
-        return cls(pts, width=width)
+        # A vertex between two straight steps is collinear: drop it (long straight segments).
+        straight = kappa == 0
+        keep = np.r_[True, ~(straight[:-1] & straight[1:]), True]
+        return cls(pts[keep], width=width)
 
     @classmethod
     def arc(
@@ -248,7 +312,7 @@ class PolylineLane(Lane):
         width: float = 3.5,
         step_m: float = 1.0,
     ) -> PolylineLane:
-        """A circular arc (phase increasing: counter-clockwise, a left turn), sampled every ~step_m."""
+        """A circular arc sampled every ~``step_m`` (m); increasing phase is a left turn."""
         n = max(2, int(np.ceil(abs(end_phase_rad - start_phase_rad) * radius_m / step_m)) + 1)
         phase = np.linspace(start_phase_rad, end_phase_rad, n)
         pts = np.asarray(center, dtype=float) + radius_m * np.column_stack(
@@ -266,6 +330,7 @@ class PolylineLane(Lane):
             self.points + d * miter[:, None] * n_v,
             width=self.width if width is None else width,
             cell_m=self._cell_m,
+            heading_blend_m=self._heading_blend_m,
         )
 
     def _nearest(
@@ -315,39 +380,48 @@ class PolylineLane(Lane):
                     p, np.broadcast_to(all_segs, (len(p), n_seg))
                 )
             return s.reshape(shape), d.reshape(shape)
-        # Banded: only the segments listed in each point's grid cell (those whose bounding box
-        # grown by max_offset_m overlaps the cell) can lie within max_offset_m of it.
+        index, s_near, d_near = self.near_coordinates(pts, max_offset_m)
+        s[index] = s_near
+        d[index] = d_near
+        return s.reshape(shape), d.reshape(shape)
+
+    def near_coordinates(
+        self, xy: np.ndarray, max_offset_m: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        # Only the segments listed in a point's grid cell (those whose bounding box grown by
+        # max_offset_m overlaps the cell) can lie within max_offset_m of it.
+        pts, _ = _as_points(xy)
         m = float(max_offset_m)
-        x0, y0, nx, ny, keys, starts, counts, segs = self._band_index(m)
-        g = self._cell_m
-        ix = np.floor((pts[:, 0] - x0) / g)
-        iy = np.floor((pts[:, 1] - y0) / g)
-        inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        g, x0, y0, nx, ny, cell_pos, starts, counts, segs = self._band_index(m)
+        ix = ((pts[:, 0] - x0) * (1 / g)).astype(np.int64)  # truncation: checked below
+        iy = ((pts[:, 1] - y0) * (1 / g)).astype(np.int64)
+        inside = (pts[:, 0] >= x0) & (ix < nx) & (pts[:, 1] >= y0) & (iy < ny)
         idx = np.flatnonzero(inside)
-        key = ix[idx].astype(np.int64) * ny + iy[idx].astype(np.int64)
-        pos = np.minimum(np.searchsorted(keys, key), len(keys) - 1)
-        found = keys[pos] == key
+        pos = cell_pos.take(ix[idx] * ny + iy[idx])
+        found = pos >= 0
         idx, pos = idx[found], pos[found]
         if len(idx) == 0:
-            return s.reshape(shape), d.reshape(shape)
+            return idx, np.empty(0), np.empty(0)
         count = counts[pos]
-        lanes_k = np.arange(int(count.max()))
-        seg = np.where(lanes_k < count[:, None], segs[starts[pos][:, None] + np.minimum(lanes_k, count[:, None] - 1)], -1)
+        k = np.arange(int(count.max()))
+        listed = k < count[:, None]
+        seg = np.where(listed, segs[starts[pos][:, None] + np.minimum(k, count[:, None] - 1)], -1)
         dist2, s_p, d_p = self._nearest(pts[idx], seg)
         near = dist2 <= m * m
-        s[idx[near]] = s_p[near]
-        d[idx[near]] = d_p[near]
-        return s.reshape(shape), d.reshape(shape)
+        return idx[near], s_p[near], d_p[near]
 
     def _band_index(self, m: float) -> tuple:
         """Grid index for ``max_offset_m = m``: cell key -> segments that may be within m."""
         if m in self._bands:
             return self._bands[m]
-        g = self._cell_m
         a, b = self.points[:-1], self.points[1:]
         lo = np.minimum(a, b) - m
         hi = np.maximum(a, b) + m
         x0, y0 = lo.min(axis=0)
+        extent = hi.max(axis=0) - (x0, y0)
+        g = self._cell_m
+        while np.prod(np.floor(extent / g) + 1) > 4e6:  # keep the dense lookup table small
+            g *= 2
         c_lo = np.floor((lo - (x0, y0)) / g).astype(np.int64)
         c_hi = np.floor((hi - (x0, y0)) / g).astype(np.int64)
         nx, ny = (c_hi.max(axis=0) + 1).tolist()
@@ -361,7 +435,9 @@ class PolylineLane(Lane):
         order = np.lexsort((seg_id, key))
         key, seg_id = key[order], seg_id[order]
         keys, starts, counts = np.unique(key, return_index=True, return_counts=True)
-        band = (x0, y0, nx, ny, keys, starts, counts, seg_id)
+        cell_pos = np.full(nx * ny, -1, dtype=np.int32)  # cell -> its entry in keys, or -1
+        cell_pos[keys] = np.arange(len(keys))
+        band = (g, x0, y0, nx, ny, cell_pos, starts, counts, seg_id)
         self._bands[m] = band
         return band
 
@@ -376,8 +452,8 @@ class PolylineLane(Lane):
         return self._start[k] + along * self._dir[k] + d[..., None] * self._normal[k]
 
     def heading_at(self, s: np.ndarray | float) -> np.ndarray:
-        # Segment headings interpolated between segment midpoints: smooth along the curve.
-        return np.interp(np.asarray(s, dtype=float), self._seg_mid_s, self._seg_heading)
+        # Segment headings, blended linearly across each vertex (see heading_blend_m).
+        return np.interp(np.asarray(s, dtype=float), *self._heading_knots)
 
 
 @dataclass

@@ -314,28 +314,30 @@ class SemanticRenderer:
         a, b = self._ground_ab[:, 0], self._ground_ab[:, 1]
         pts = np.column_stack([ex + c * a - s * b, ey + s * a + c * b])
         road = scene.road
-        half_mark = np.maximum(road.marking_width_m / 2, 0.5 * self.min_marking_px * self._footprint_m)
-        on_road = np.zeros(len(pts), dtype=bool)
-        on_mark = np.zeros(len(pts), dtype=bool)
+        half_mark = np.maximum(
+            road.marking_width_m / 2, 0.5 * self.min_marking_px * self._footprint_m
+        )
+        max_half_mark = float(half_mark.max())
+        road_index, mark_index = [], []
         for lane, (left, right) in zip(road.lanes, road.line_types, strict=True):
             half = lane.width / 2
-            s_l, d_l = lane.local_coordinates(pts, max_offset_m=half + float(half_mark.max()))
-            with np.errstate(invalid="ignore"):
-                along = (s_l >= 0) & (s_l <= lane.length)
-                on_road |= along & (np.abs(d_l) <= half)
-                dashes = None
-                for side, kind in ((1.0, left), (-1.0, right)):
-                    if kind == "none":
-                        continue
-                    line = along & (np.abs(d_l - side * half) <= half_mark)
-                    if kind == "dashed":
-                        if dashes is None:
-                            dashes = np.mod(s_l, road.dash_period_m) < road.dash_length_m
-                        line &= dashes
-                    on_mark |= line
+            index, s_l, d_l = lane.near_coordinates(pts, max_offset_m=half + max_half_mark)
+            along = (s_l >= 0) & (s_l <= lane.length)
+            abs_d = np.abs(d_l)
+            road_index.append(index[along & (abs_d <= half)])
+            hm = half_mark[index]
+            for side, kind in ((1.0, left), (-1.0, right)):
+                if kind == "none":
+                    continue
+                line = along & (np.abs(d_l - side * half) <= hm)
+                if kind == "dashed":
+                    line &= np.mod(s_l, road.dash_period_m) < road.dash_length_m
+                mark_index.append(index[line])
         cls = np.full(len(pts), TERRAIN, dtype=np.uint8)
-        cls[on_road] = ROAD
-        cls[on_mark] = LANE_MARKING
+        for index in road_index:
+            cls[index] = ROAD
+        for index in mark_index:
+            cls[index] = LANE_MARKING
         return cls
 
     def render(self, scene: SceneState) -> np.ndarray:
@@ -355,9 +357,7 @@ class SemanticRenderer:
         img.flat[self._ground_index] = self._classify_ground(scene)
         if scene.vehicles:
             vehicles = scene.vehicles
-            arr = np.array(
-                [(v.x, v.y, v.heading, v.length, v.width, v.height) for v in vehicles]
-            )
+            arr = np.array([(v.x, v.y, v.heading, v.length, v.width, v.height) for v in vehicles])
             boxes = self.box_bboxes(
                 scene.ego_x, scene.ego_y, scene.ego_heading,
                 arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4], arr[:, 5],

@@ -231,7 +231,12 @@ def simulate_recording(
     task, control, lighting = config.session_list()[session_index]
     rng = _rng(config.seed, subject_index, session_index + 1)
     subject = _subject_label(subject_index)
-    key = RecordingKey(subject, task, lighting, 1)
+    # control is not a BIDS entity: sessions of the same task and lighting differ by run
+    # (active run-1, passive run-2 in the study's order)
+    run = 1 + sum(
+        1 for t, _, lt in config.session_list()[:session_index] if (t, lt) == (task, lighting)
+    )
+    key = RecordingKey(subject, task, lighting, run)
     rt_mean = participant["_rt_mean_s"]
 
     drive = simulate_drive(task, control, lighting, config.duration_s, rng, rt_mean_s=rt_mean)
@@ -275,7 +280,7 @@ def simulate_recording(
         task_description=TASK_DESCRIPTIONS[task],
         eeg_sidecar_extra={"Manufacturer": "simulated (cognitive-reward simulator)"},
     )
-    ents = {"subject": subject, "task": task, "acq": lighting, "run": 1}
+    ents = {"subject": subject, "task": task, "acq": lighting, "run": run}
     bad = eeg.bad_channels
     truth_rec = {
         **ents,

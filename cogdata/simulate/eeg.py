@@ -22,6 +22,7 @@ import functools
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import mne
 import numpy as np
@@ -56,6 +57,21 @@ _EYE_CENTRES_M = np.array([[-0.032, 0.093, -0.015], [0.032, 0.093, -0.015]])
 _CORNEAS_M = _EYE_CENTRES_M + np.array([0.0, 0.012, 0.0])
 
 
+class _Streams(NamedTuple):
+    """Independent random streams, one per component (see ``simulate_eeg``)."""
+
+    bad_channels: np.random.Generator
+    background: np.random.Generator
+    alpha: np.random.Generator
+    blinks: np.random.Generator
+    line: np.random.Generator
+    muscle: np.random.Generator
+    pops: np.random.Generator
+    drift: np.random.Generator
+    sensor: np.random.Generator
+    bad_signals: np.random.Generator
+
+
 @dataclass(frozen=True)
 class EEGParams:
     """Parameters of the EEG simulator; ranges ``(low, high)`` are drawn uniformly.
@@ -68,8 +84,9 @@ class EEGParams:
     Attributes
     ----------
     background_rms_uv : tuple of float
-        Median over channels of the RMS (uV) of the 1/f background. 8-14 uV with the other
-        components gives the 10-30 uV per channel of a scalp recording.
+        Median over channels of the RMS (uV) of the 1/f background. 6-12 uV with the other
+        components gives the 10-30 uV per channel of a scalp recording, and a 40-trial raw
+        average at Pz whose P3 peak is within about 30 % of the injected amplitude.
     aperiodic_exponent : tuple of float
         Exponent beta of the background power spectrum ``1 / (f**2 + knee**2) ** (beta / 2)``;
         scalp EEG has beta of 1-2.
@@ -119,7 +136,8 @@ class EEGParams:
         Horizontal EOG gain: F8 rises and F7 falls by this much (uV) per degree of rightward gaze
         (``(F8 - F7) / 2``).
     veog_uv_per_deg : float
-        Vertical EOG gain: mean of Fp1 and Fp2 (uV) per degree of upward gaze.
+        Vertical EOG gain: mean of Fp1 and Fp2 (uV) per degree of upward gaze (``dy_deg`` is
+        positive downward, so Fp1/Fp2 fall by this much per degree of ``dy_deg``).
     eog_relax_s : float
         Time constant (s) with which the eye-position potential relaxes towards primary gaze
         (keeps random-walk gaze sequences bounded); ``inf`` keeps pure steps.
@@ -173,14 +191,14 @@ class EEGParams:
         RMS (uV) of the noise that distinguishes a bridged channel from its neighbour.
     """
 
-    background_rms_uv: tuple[float, float] = (8.0, 14.0)
+    background_rms_uv: tuple[float, float] = (6.0, 12.0)
     aperiodic_exponent: tuple[float, float] = (1.2, 1.8)
     aperiodic_knee_hz: float = 1.0
     background_spacing_mm: float = 18.0
     background_shell_frac: float = 0.5
     source_weight_sigma: float = 0.5
     alpha_freq_hz: tuple[float, float] = (8.0, 12.0)
-    alpha_rms_uv: tuple[float, float] = (4.0, 10.0)
+    alpha_rms_uv: tuple[float, float] = (3.0, 8.0)
     alpha_bandwidth_hz: float = 0.8
     alpha_envelope_hz: float = 0.2
     alpha_envelope_depth: float = 0.6
@@ -312,8 +330,12 @@ class EEGResult:
         bridged; the truth names the copy as the bad one.
     artifacts : pandas.DataFrame
         One row per injected event: ``type`` (one of ``ARTIFACT_TYPES``), ``onset_s``,
-        ``duration_s``, ``channels`` (comma-separated names, or ``"all"``) and ``detail`` (sizes,
-        kinds).
+        ``duration_s``, ``channels`` (comma-separated names) and ``detail`` (sizes, kinds). For
+        blinks and saccades, ``channels`` are those where the artifact reaches 20 % of its peak
+        (it is volume-conducted to all); flat and bridged channels are left out of other rows
+        (their signal is replaced) and bridged copies are added where their source is listed.
+        Bad channels have one ``bad_channel`` row spanning the recording, with the kind in
+        ``detail`` (``flat``, ``noisy:broadband,...``, ``noisy:line,...``, ``bridged:to=X``).
     p3_topography : ndarray, shape (64,)
         P3 at each channel (uV) for a P3 of 1 uV: exactly 1.0 at Pz, zero mean (average
         reference).
@@ -457,7 +479,9 @@ def _unit(vector: np.ndarray) -> np.ndarray:
     return vector / np.linalg.norm(vector)
 
 
-def _jitter_orientation(rng: np.random.Generator, direction: np.ndarray, sd_deg: float):
+def _jitter_orientation(
+    rng: np.random.Generator, direction: np.ndarray, sd_deg: float
+) -> np.ndarray:
     return _unit(_unit(direction) + rng.normal(0.0, np.deg2rad(sd_deg), 3))
 
 
@@ -471,15 +495,15 @@ def _clip_inside(position: np.ndarray, r0: np.ndarray, max_radius: float) -> np.
     return position if radius <= max_radius else r0 + offset * (max_radius / radius)
 
 
-def draw_subject(rng: np.random.Generator, params: EEGParams = DEFAULT_PARAMS) -> SubjectEEG:
+def draw_subject(rng: np.random.Generator, params: EEGParams | None = None) -> SubjectEEG:
     """Draw the EEG traits of one participant.
 
     Parameters
     ----------
     rng : numpy.random.Generator
         Source of all randomness.
-    params : EEGParams
-        Ranges the traits are drawn from.
+    params : EEGParams | None
+        Ranges the traits are drawn from; None for the defaults (``DEFAULT_PARAMS``).
 
     Returns
     -------
@@ -489,6 +513,7 @@ def draw_subject(rng: np.random.Generator, params: EEGParams = DEFAULT_PARAMS) -
         ``p3_depth_frac`` of the inner-skull radius, jittered) and orientation (radial,
         jittered), N1 and alpha dipoles, blink amplitude (uV).
     """
+    params = DEFAULT_PARAMS if params is None else params
     _, sphere, ch_pos = _head_model()
     r0 = np.asarray(sphere["r0"], dtype=float)
     inner = _inner_radius(sphere)
@@ -551,10 +576,12 @@ def _colored_noise(
 
     ``amplitude(freqs)`` gives the amplitude spectrum (the square root of the power spectrum) up
     to a constant; the DC bin is zeroed. Random numbers are drawn only for the bins where the
-    spectrum is not negligible (>= 1e-8 of its maximum), so narrowband series are cheap.
+    spectrum is not negligible (>= 1e-8 of its maximum including DC), so narrowband series are
+    cheap, and a recording too short to hold a slow spectrum gets zeros rather than a sinusoid.
     """
     freqs = scipy.fft.rfftfreq(n_samples, 1.0 / sfreq)
     amp = np.asarray(amplitude(freqs), dtype=np.float64).copy()
+    amp[amp < 1e-8 * amp.max()] = 0.0
     amp[0] = 0.0
     even = n_samples % 2 == 0
     power = 2.0 * np.sum(amp**2) - (amp[-1] ** 2 if even else 0.0)
@@ -563,7 +590,7 @@ def _colored_noise(
     amp *= np.sqrt(n_samples / power)
     if even:  # the Nyquist bin is real: its real part carries the full variance
         amp[-1] *= np.sqrt(2.0)
-    live = np.flatnonzero(amp >= 1e-8 * amp.max())
+    live = np.flatnonzero(amp)
     lo, hi = int(live[0]), int(live[-1]) + 1
     complex_dtype = np.complex64 if dtype == np.float32 else np.complex128
     spectrum = np.zeros((n_series, freqs.size), dtype=complex_dtype)
@@ -680,7 +707,7 @@ def simulate_eeg(
     saccades: pd.DataFrame | None,
     rng: np.random.Generator,
     subject: SubjectEEG,
-    params: EEGParams = DEFAULT_PARAMS,
+    params: EEGParams | None = None,
     sfreq: float = EEG_SFREQ,
     verbose: bool = False,
 ) -> EEGResult:
@@ -697,7 +724,7 @@ def simulate_eeg(
        ``noisy_line_fraction``, a line-frequency sinusoid in phase with the channel's line
        noise) or ``bridged`` (copy of the nearest channel that is neither bad nor protected,
        plus ``bridge_noise_uv`` = 0.2 uV white noise). Applied last, to the finished signal.
-    2. **Background**: about 330 dipoles on an 18 mm grid in the cortical shell of a three-layer
+    2. **Background**: about 320 dipoles on an 18 mm grid in the cortical shell of a three-layer
        sphere head model fitted to the montage (MNE forward model, free orientation, each
        dipole weighted by the subject's ``source_weights``), driven by independent Gaussian
        noise with power spectrum ``1 / (f**2 + 1) ** (beta / 2)``. Because the source time
@@ -712,7 +739,9 @@ def simulate_eeg(
        ``onset_s + p3_latency_s`` from one radial dipole below the Pz/CPz midpoint, with the
        subject's position and orientation jitter. Its topography is average-referenced and
        normalised so that the peak at Pz is exactly ``p3_amplitude_uv`` (continuous-time peak,
-       before any noise). Rows whose ``trial_type`` is ``"visual_onset"`` carry no P3.
+       before any noise; the sampled peak is within 1e-4 of it). The topography is broad and
+       centro-parietal, usually largest at CPz (1.1-1.3 times Pz), negative frontally and
+       temporally. Rows whose ``trial_type`` is ``"visual_onset"`` carry no P3.
     5. **Visual N1**: at every row's onset, a Gaussian (FWHM 60 ms) at ``n1_latency_s`` (170 ms)
        from an inward occipital dipole, ``n1_amplitude_uv`` (-2 uV) at Oz, the same in every
        trial.
@@ -725,7 +754,8 @@ def simulate_eeg(
        saccade and then holds (steps, and boxes for there-and-back sequences), relaxing to
        primary gaze with time constant ``eog_relax_s`` (10 s). Rightward ``dx_deg`` makes F8
        (and FT10) positive and F7 (and FT9) negative by ``heog_uv_per_deg`` (15 uV/deg);
-       upward ``dy_deg`` makes Fp1/Fp2 positive by ``veog_uv_per_deg`` (10 uV/deg).
+       upward gaze (negative ``dy_deg``: y points down, as on the display) makes Fp1/Fp2
+       positive by ``veog_uv_per_deg`` (10 uV/deg).
     8. **Muscle bursts**: Poisson, ``muscle_rate_per_min`` (3/min), 0.5-2 s, centred on a
        temporal channel (``MUSCLE_CHANNELS``) and decaying over neighbours; 20-150 Hz band-passed
        noise (half shared, half per channel) with a Tukey envelope, 10-40 uV RMS at the centre.
@@ -743,6 +773,11 @@ def simulate_eeg(
     the bad channels are local to their channels and added after referencing, so the written
     data's channel mean is not exactly zero. Events running past the end are cut at the end.
 
+    ``rng`` only seeds one independent stream per component (it advances by the same 10 draws
+    whatever the inputs), so two calls from the same state that differ in one input (say, the
+    blinks) give data that differ only by that component, except on a noisy channel, whose
+    extra noise scales with the channel's own RMS.
+
     Parameters
     ----------
     duration_s : float
@@ -754,13 +789,15 @@ def simulate_eeg(
         ``onset_s`` (s), ``duration_s`` (s) of each blink.
     saccades : pandas.DataFrame | None
         ``onset_s`` (s), ``duration_s`` (s), ``dx_deg`` (degrees, positive rightward),
-        ``dy_deg`` (degrees, positive upward).
+        ``dy_deg`` (degrees, positive DOWNWARD, the display convention of
+        ``cogdata.scene.gaze``).
     rng : numpy.random.Generator
         Source of all randomness; the same state gives identical output bytes.
     subject : SubjectEEG
         The participant's traits (:func:`draw_subject`).
-    params : EEGParams
-        Simulation parameters; must be those ``subject`` was drawn with.
+    params : EEGParams | None
+        Simulation parameters, None for the defaults; must be those ``subject`` was drawn
+        with.
     sfreq : float
         Sampling rate (Hz).
     verbose : bool
@@ -772,6 +809,7 @@ def simulate_eeg(
         Data in volts and the ground truth (bad channels, artifact table, P3 and N1
         topographies, line-noise amplitudes).
     """
+    params = DEFAULT_PARAMS if params is None else params
     level = logging.INFO if verbose else logging.DEBUG
     if not (np.isfinite(duration_s) and duration_s > 0):
         raise ValueError(f"duration_s={duration_s!r}: pass a positive number of seconds")
@@ -822,6 +860,10 @@ def simulate_eeg(
     _, sphere, ch_pos = _head_model()
     idx = {name: i for i, name in enumerate(EEG_CHANNELS)}
     n_ch = len(EEG_CHANNELS)
+    # one independent stream per component, seeded from ``rng`` (which advances by a fixed
+    # number of draws): the number of events of one kind does not change any other component
+    seeds = rng.integers(0, 2**63 - 1, size=len(_Streams._fields), dtype=np.int64)
+    streams = _Streams(*(np.random.default_rng(int(seed)) for seed in seeds))
     nyquist = 0.5 * sfreq
     rows: list[dict[str, object]] = []
 
@@ -830,9 +872,9 @@ def simulate_eeg(
         np.vstack([subject.p3_position_m, subject.n1_position_m, subject.alpha_positions_m]),
         np.vstack([subject.p3_orientation, subject.n1_orientation, subject.alpha_orientations]),
     )
-    p3_topo = dipole_topo[:, 0] / dipole_topo[idx["Pz"], 0]
     if dipole_topo[idx["Pz"], 0] <= 0:  # the outward dipole below Pz makes Pz positive
         raise RuntimeError("P3 dipole gives a non-positive Pz gain; check the subject's dipole")
+    p3_topo = dipole_topo[:, 0] / dipole_topo[idx["Pz"], 0]
     n1_topo = dipole_topo[:, 1] / dipole_topo[idx["Oz"], 1]
     alpha_topo = dipole_topo[:, 2:4]
     alpha_topo = alpha_topo * (
@@ -841,7 +883,7 @@ def simulate_eeg(
     eye = _eye_topographies(ch_pos)
 
     # ---- 1. bad channels (chosen first, applied last)
-    bad, pairs = _choose_bad_channels(rng, params, ch_pos)
+    bad, pairs = _choose_bad_channels(streams.bad_channels, params, ch_pos)
     replaced = {name for name, kind in bad.items() if kind in ("flat", "bridged")}
 
     def with_copies(names: list[str]) -> list[str]:
@@ -868,7 +910,7 @@ def simulate_eeg(
     for start in range(0, mixing.shape[1], _SERIES_BLOCK):
         stop = min(start + _SERIES_BLOCK, mixing.shape[1])
         series[start:stop] = _colored_noise(
-            rng, stop - start, n_samples, sfreq, aperiodic, dtype=np.float32
+            streams.background, stop - start, n_samples, sfreq, aperiodic, dtype=np.float32
         )
     _add_mixed(data, mixing, series)
     del series
@@ -878,10 +920,12 @@ def simulate_eeg(
     courses = np.zeros((11, n_samples))
     fa, bw = subject.alpha_freq_hz, params.alpha_bandwidth_hz
     courses[0:2] = _colored_noise(
-        rng, 2, n_samples, sfreq, lambda f: np.exp(-0.25 * ((f - fa) / bw) ** 2)
+        streams.alpha, 2, n_samples, sfreq, lambda f: np.exp(-0.25 * ((f - fa) / bw) ** 2)
     )
     env_bw = params.alpha_envelope_hz
-    envelope = _colored_noise(rng, 1, n_samples, sfreq, lambda f: np.exp(-0.25 * (f / env_bw) ** 2))
+    envelope = _colored_noise(
+        streams.alpha, 1, n_samples, sfreq, lambda f: np.exp(-0.25 * (f / env_bw) ** 2)
+    )
     envelope = np.exp(params.alpha_envelope_depth * envelope[0])
     envelope /= np.sqrt(np.mean(envelope**2))
     courses[0:2] *= envelope
@@ -897,13 +941,15 @@ def simulate_eeg(
         )
 
     blink_amp = subject.blink_amplitude_uv * np.clip(
-        1.0 + params.blink_amplitude_jitter * rng.standard_normal(blink_on.size), 0.3, None
+        1.0 + params.blink_amplitude_jitter * streams.blinks.standard_normal(blink_on.size),
+        0.3,
+        None,
     )
     peak = params.blink_peak_frac
     fall = 3.0  # bump u**rise (1 - u)**fall peaks at u = rise / (rise + fall) = peak
     rise = fall * peak / (1.0 - peak)
     blink_channels = _channel_list(
-        with_copies([c for c, v in zip(EEG_CHANNELS, eye["blink"], strict=True) if abs(v) >= 0.1])
+        with_copies([c for c, v in zip(EEG_CHANNELS, eye["blink"], strict=True) if abs(v) >= 0.2])
     )
     for onset, dur, amp in zip(blink_on, blink_dur, blink_amp, strict=True):
         start, stop = _window(onset, dur, sfreq, n_samples)
@@ -923,13 +969,13 @@ def simulate_eeg(
         ramp = np.clip((t - onset) / dur, 0.0, 1.0)
         step = np.diff(ramp)
         increments[0, start : start + step.size] += dx * step
-        increments[1, start : start + step.size] += dy * step
+        increments[1, start : start + step.size] -= dy * step  # upward angle; dy points down
         combined = (
-            params.heog_uv_per_deg * dx * eye["heog"] + params.veog_uv_per_deg * dy * eye["veog"]
+            params.heog_uv_per_deg * dx * eye["heog"] - params.veog_uv_per_deg * dy * eye["veog"]
         )
         peak_abs = np.max(np.abs(combined))
         names = (
-            [c for c, v in zip(EEG_CHANNELS, combined, strict=True) if abs(v) >= 0.1 * peak_abs]
+            [c for c, v in zip(EEG_CHANNELS, combined, strict=True) if abs(v) >= 0.2 * peak_abs]
             if peak_abs > 0
             else []
         )
@@ -943,12 +989,14 @@ def simulate_eeg(
     del increments
 
     # ---- 11. line noise (fundamental and second harmonic), mixed with the rank-one sources
-    line_amp = rng.uniform(*params.line_amplitude_uv, n_ch)
-    common_phase = float(rng.uniform(0.0, 2.0 * np.pi))
-    phase = common_phase + params.line_phase_jitter_rad * rng.standard_normal(n_ch)
-    harmonic = line_amp * rng.uniform(*params.line_harmonic_ratio, n_ch)
-    phase2 = 2.0 * phase + params.line_phase_jitter_rad * rng.standard_normal(n_ch)
-    modulation = _colored_noise(rng, 1, n_samples, sfreq, lambda f: np.exp(-0.25 * (f / 0.05) ** 2))
+    line_amp = streams.line.uniform(*params.line_amplitude_uv, n_ch)
+    common_phase = float(streams.line.uniform(0.0, 2.0 * np.pi))
+    phase = common_phase + params.line_phase_jitter_rad * streams.line.standard_normal(n_ch)
+    harmonic = line_amp * streams.line.uniform(*params.line_harmonic_ratio, n_ch)
+    phase2 = 2.0 * phase + params.line_phase_jitter_rad * streams.line.standard_normal(n_ch)
+    modulation = _colored_noise(
+        streams.line, 1, n_samples, sfreq, lambda f: np.exp(-0.25 * (f / 0.05) ** 2)
+    )
     modulation = 1.0 + params.line_modulation * modulation[0]
     times = np.arange(n_samples) / sfreq
     omega = 2.0 * np.pi * params.line_freq_hz
@@ -981,14 +1029,16 @@ def simulate_eeg(
     # ---- 8. muscle bursts on temporal channels
     duration_min = duration_s / 60.0
     low, high = params.muscle_band_hz[0], min(params.muscle_band_hz[1], 0.45 * sfreq)
-    n_muscle = int(rng.poisson(params.muscle_rate_per_min * duration_min)) if low < high else 0
+    n_muscle = (
+        int(streams.muscle.poisson(params.muscle_rate_per_min * duration_min)) if low < high else 0
+    )
     if n_muscle:
         sos = scipy.signal.butter(4, [low, high], btype="bandpass", fs=sfreq, output="sos")
     for _ in range(n_muscle):
-        centre = MUSCLE_CHANNELS[int(rng.integers(len(MUSCLE_CHANNELS)))]
-        dur = float(rng.uniform(*params.muscle_duration_s))
-        onset = float(rng.uniform(0.0, max(duration_s - dur, 0.0)))
-        rms = float(rng.uniform(*params.muscle_rms_uv))
+        centre = MUSCLE_CHANNELS[int(streams.muscle.integers(len(MUSCLE_CHANNELS)))]
+        dur = float(streams.muscle.uniform(*params.muscle_duration_s))
+        onset = float(streams.muscle.uniform(0.0, max(duration_s - dur, 0.0)))
+        rms = float(streams.muscle.uniform(*params.muscle_rms_uv))
         weight = np.exp(
             -np.linalg.norm(ch_pos - ch_pos[idx[centre]], axis=1) / params.muscle_spread_m
         )
@@ -996,7 +1046,9 @@ def simulate_eeg(
         chans = [i for i in np.flatnonzero(weight >= 0.2) if EEG_CHANNELS[i] not in replaced]
         start, stop = _window(onset, dur, sfreq, n_samples)
         length = stop - start
-        noise = rng.standard_normal((len(chans) + 1, length + 2 * int(sfreq // 10)))
+        if length < 2 or not chans:
+            continue
+        noise = streams.muscle.standard_normal((len(chans) + 1, length + 2 * int(sfreq // 10)))
         noise = scipy.signal.sosfiltfilt(sos, noise, axis=1)[:, int(sfreq // 10) :][:, :length]
         noise /= noise.std(axis=1, keepdims=True) + 1e-12
         burst = np.sqrt(0.5) * (noise[:1] + noise[1:])  # half shared, half per channel
@@ -1010,12 +1062,14 @@ def simulate_eeg(
 
     # ---- 9. electrode pops on good, unprotected channels
     pop_pool = [c for c in EEG_CHANNELS if c not in bad and c not in params.protected_channels]
-    n_pops = int(rng.poisson(params.pop_rate_per_min * duration_min))
+    n_pops = int(streams.pops.poisson(params.pop_rate_per_min * duration_min))
     for _ in range(n_pops):
-        name = pop_pool[int(rng.integers(len(pop_pool)))]
-        onset = float(rng.uniform(0.0, duration_s))
-        amp = float(rng.uniform(*params.pop_amplitude_uv)) * (1.0 if rng.random() < 0.5 else -1.0)
-        tau = float(rng.uniform(*params.pop_decay_s))
+        name = pop_pool[int(streams.pops.integers(len(pop_pool)))]
+        onset = float(streams.pops.uniform(0.0, duration_s))
+        amp = float(streams.pops.uniform(*params.pop_amplitude_uv)) * (
+            1.0 if streams.pops.random() < 0.5 else -1.0
+        )
+        tau = float(streams.pops.uniform(*params.pop_decay_s))
         start, stop = _window(onset, 7.0 * tau, sfreq, n_samples)
         t = np.arange(start, stop) / sfreq - onset
         data[idx[name], start:stop] += amp * np.exp(-t / tau)
@@ -1033,18 +1087,18 @@ def simulate_eeg(
         with np.errstate(divide="ignore"):
             return np.where(f > 0, taper / np.maximum(f, 1e-12), 0.0)
 
-    drift_rms = rng.uniform(*params.drift_rms_uv, n_ch)
+    drift_rms = streams.drift.uniform(*params.drift_rms_uv, n_ch)
     for start in range(0, n_ch, _SERIES_BLOCK):
         stop = min(start + _SERIES_BLOCK, n_ch)
         series = _colored_noise(
-            rng, stop - start, n_samples, sfreq, drift_spectrum, dtype=np.float32
+            streams.drift, stop - start, n_samples, sfreq, drift_spectrum, dtype=np.float32
         )
         data[start:stop] += drift_rms[start:stop, None] * series
 
     # ---- 12. amplifier noise
     for start in range(0, n_ch, _SERIES_BLOCK):
         stop = min(start + _SERIES_BLOCK, n_ch)
-        noise = rng.standard_normal((stop - start, n_samples), dtype=np.float32)
+        noise = streams.sensor.standard_normal((stop - start, n_samples), dtype=np.float32)
         data[start:stop] += params.sensor_noise_uv * noise
 
     # ---- 1. (applied) bad channels
@@ -1058,24 +1112,28 @@ def simulate_eeg(
         ch = idx[name]
         detail = kind
         if kind == "noisy":
-            factor = float(rng.uniform(*params.noisy_factor))
+            factor = float(streams.bad_signals.uniform(*params.noisy_factor))
             own_rms = float(np.std(data[ch]))
-            if rng.random() < params.noisy_line_fraction and params.line_freq_hz < nyquist:
+            if (
+                streams.bad_signals.random() < params.noisy_line_fraction
+                and params.line_freq_hz < nyquist
+            ):
                 extra = factor * own_rms * np.sqrt(2.0)  # sinusoid of RMS factor * own_rms
                 t = np.arange(n_samples) / sfreq
                 data[ch] += extra * np.sin(omega * t + phase[ch])
                 line_amplitude_uv[ch] += extra
                 detail = f"noisy:line,extra_amplitude_uv={extra:.1f}"
             else:
-                noise = _colored_noise(rng, 1, n_samples, sfreq, broadband)[0]
+                noise = _colored_noise(streams.bad_signals, 1, n_samples, sfreq, broadband)[0]
                 data[ch] += factor * own_rms * noise
                 detail = f"noisy:broadband,factor={factor:.2f}"
         elif kind == "flat":
-            data[ch] = params.flat_noise_uv * rng.standard_normal(n_samples)
+            data[ch] = params.flat_noise_uv * streams.bad_signals.standard_normal(n_samples)
             line_amplitude_uv[ch] = 0.0
         else:  # bridged
             source = pairs[name]
-            data[ch] = data[idx[source]] + params.bridge_noise_uv * rng.standard_normal(n_samples)
+            noise = streams.bad_signals.standard_normal(n_samples)
+            data[ch] = data[idx[source]] + params.bridge_noise_uv * noise
             line_amplitude_uv[ch] = line_amplitude_uv[idx[source]]
             detail = f"bridged:to={source}"
         rows.append(
