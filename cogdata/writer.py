@@ -124,14 +124,28 @@ def write_eeg(root: Path, rec: RecordingData) -> Path:
     return bids_path.fpath
 
 
+def _write_physio_stream(
+    tsv: Path, df: pd.DataFrame, columns: tuple[str, ...], schema: str, meta: dict,
+    default_format: str,
+) -> Path:  # fmt: skip
+    """Write one physio stream: headerless ``.tsv.gz`` plus its JSON sidecar naming the columns."""
+    table = df.loc[:, list(columns)]
+    descr = column_descriptions(schema)
+    sidecar = {
+        **meta,
+        "StartTime": float(table["timestamp"].iloc[0]) if len(table) else 0.0,
+        "Columns": list(columns),
+        **{c: descr[c] for c in columns},
+    }
+    io.write_physio(tsv, table, formats={"timestamp": "%.6f"}, default_format=default_format)
+    io.write_json(tsv.with_name(tsv.name.replace(".tsv.gz", ".json")), sidecar)
+    return tsv
+
+
 def write_gaze(root: Path, rec: RecordingData) -> Path:
     """Write gaze as BIDS eye-tracking physio (``_recording-eye1_physio.tsv.gz`` + ``.json``)."""
-    gaze = rec.gaze.loc[:, list(GAZE_COLUMNS)]
-    descr = column_descriptions("physio_eyetrack_samples")
     meta = {
         "SamplingFrequency": GAZE_SFREQ,
-        "StartTime": float(gaze["timestamp"].iloc[0]) if len(gaze) else 0.0,
-        "Columns": list(GAZE_COLUMNS),
         "PhysioType": "eyetrack",
         "RecordedEye": "right",
         "SampleCoordinateSystem": "gaze-on-screen",
@@ -139,29 +153,22 @@ def write_gaze(root: Path, rec: RecordingData) -> Path:
         "EnvironmentCoordinates": "top-left",
         "ScreenResolution": list(DISPLAY_SIZE),
         "Manufacturer": "simulated",
-        **{c: descr[c] for c in GAZE_COLUMNS},
     }
-    tsv = rec.key.gaze_path(root)
-    io.write_physio(tsv, gaze, formats={"timestamp": "%.6f"}, default_format="%.2f")
-    io.write_json(rec.key.gaze_path(root, ".json"), meta)
-    return tsv
+    return _write_physio_stream(
+        rec.key.gaze_path(root), rec.gaze, GAZE_COLUMNS, "physio_eyetrack_samples", meta, "%.2f"
+    )
 
 
 def write_vehicle(root: Path, rec: RecordingData) -> Path:
     """Write controls and vehicle state as continuous physio in ``beh/``."""
-    veh = rec.vehicle.loc[:, list(VEHICLE_COLUMNS)]
-    descr = column_descriptions("physio_vehicle_samples")
     meta = {
         "SamplingFrequency": float(rec.vehicle_sfreq),
-        "StartTime": float(veh["timestamp"].iloc[0]) if len(veh) else 0.0,
-        "Columns": list(VEHICLE_COLUMNS),
         "Manufacturer": "simulated driving simulator",
-        **{c: descr[c] for c in VEHICLE_COLUMNS},
     }
-    tsv = rec.key.vehicle_path(root)
-    io.write_physio(tsv, veh, formats={"timestamp": "%.6f"}, default_format="%.5g")
-    io.write_json(rec.key.vehicle_path(root, ".json"), meta)
-    return tsv
+    return _write_physio_stream(
+        rec.key.vehicle_path(root), rec.vehicle, VEHICLE_COLUMNS, "physio_vehicle_samples", meta,
+        "%.5g",
+    )  # fmt: skip
 
 
 def write_frames(root: Path, rec: RecordingData) -> Path:

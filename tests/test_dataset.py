@@ -23,8 +23,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _truth(root: Path, name: str) -> pd.DataFrame:
-    return pd.read_csv(root / "derivatives" / "simulation" / f"{name}.tsv", sep="\t",
-                       na_values=["n/a"], keep_default_na=False)  # fmt: skip
+    path = root / "derivatives" / "simulation" / f"{name}.tsv"
+    return pd.read_csv(path, sep="\t", dtype={"subject": str}, na_values=["n/a"],
+                       keep_default_na=False)  # fmt: skip
 
 
 def test_layout_and_index(sim_root):
@@ -145,10 +146,17 @@ def test_ground_truth_tables(sim_root):
     rec = ds.recording(subject="01", task="emergencybraking", acq="night", run=1)
     ev = rec.events()
     onsets = ev.loc[ev["trial_type"] == "brake_onset", "onset"].to_numpy()
-    sel = trials[(trials["subject"] == 1) & (trials["acq"] == "night")
+    sel = trials[(trials["subject"] == "01") & (trials["acq"] == "night")
                  & (trials["control"] == "active")]  # fmt: skip
     assert np.allclose(onsets, sel["onset_s"], atol=1e-3)
+    from cogdata.schemas_io import check_json, check_table
+
+    for name, schema in (("recordings", "sim_recordings"), ("artifacts", "sim_artifacts"),
+                         ("trials", "sim_trials")):  # fmt: skip
+        table = _truth(sim_root, name)
+        assert check_table(table, schema) == [], name
     sim = json.loads((sim_root / "derivatives/simulation/simulation.json").read_text())
+    assert check_json(sim, "provenance") == []
     assert sim["seed"] == 7 and sim["parameters"]["duration_s"] == 90.0
 
 
