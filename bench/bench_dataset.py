@@ -86,7 +86,7 @@ def main() -> None:
 
     def from_memmap():
         for i in range(0, n, batch):
-            torch.from_numpy(np.ascontiguousarray(frames[i : i + batch])).float().div_(255)
+            torch.from_numpy(np.array(frames[i : i + batch])).float().div_(255)
 
     def from_memory():
         for i in range(0, n, batch):
