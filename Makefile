@@ -41,7 +41,7 @@ test-all: $(STAMP) node
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 demo: $(STAMP)
-	$(BIN)/cogreward simulate --out $(DEMO)/dataset --subjects 3 --duration-s 120 --seed 0 --overwrite
+	$(BIN)/cogreward simulate --out $(DEMO)/dataset --subjects 3 --duration-s 120 --seed 0 --n-jobs 2 --overwrite
 	$(BIN)/cogreward validate $(DEMO)/dataset
 	$(BIN)/cogreward info $(DEMO)/dataset
 	@echo
