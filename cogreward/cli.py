@@ -54,6 +54,34 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_preprocess(args: argparse.Namespace) -> int:
+    from analysis.config import ConfigError, load_config
+    from analysis.pipeline import preprocess_dataset
+
+    try:
+        config = load_config(args.config)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    outcomes = preprocess_dataset(
+        args.root, config, subjects=args.subjects, tasks=args.tasks, n_jobs=args.n_jobs,
+        scheduler=args.scheduler, report=not args.no_report, force=args.force,
+        progress=not args.quiet,
+    )  # fmt: skip
+    failed = [o for o in outcomes if o.status == "failed"]
+    done = sum(o.status == "done" for o in outcomes)
+    cached = sum(o.status == "cached" for o in outcomes)
+    for o in failed:
+        print(f"error: {o.error}", file=sys.stderr)
+    out = Path(args.root) / "derivatives" / "cogpipe"
+    print(f"preprocessed {done}, up to date {cached}, failed {len(failed)} of {len(outcomes)} "
+          f"recording(s); outputs and reports in {out}")  # fmt: skip
+    if failed:
+        print(f"failed: {', '.join(o.recording for o in failed)}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cogreward",
@@ -104,6 +132,34 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("root", type=Path, help="dataset root")
     p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser(
+        "preprocess",
+        help="clean the EEG with the study's pipeline (derivatives/cogpipe)",
+        description="Band-pass, resample, line-noise removal, bad channels, ASR, interpolation "
+        "+ average reference, ICA with ICLabel and dipole fits; writes cleaned FIF, a log, "
+        "provenance and an HTML report per recording under derivatives/cogpipe/. Recordings "
+        "already cleaned with the same inputs and config are skipped.",
+    )
+    p.add_argument("root", type=Path, help="dataset root")
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="TOML file overriding the defaults (see analysis/default_config.toml)",
+    )
+    p.add_argument("--subjects", nargs="+", default=None, help="only these subject labels")
+    p.add_argument("--tasks", nargs="+", default=None, help="only these tasks")
+    p.add_argument("--n-jobs", type=int, default=1, help="parallel recordings (joblib)")
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        help="Dask scheduler address (tcp://host:port) to run on a cluster",
+    )
+    p.add_argument("--no-report", action="store_true", help="skip the HTML reports")
+    p.add_argument("--force", action="store_true", help="ignore the cache")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_preprocess)
     return parser
 
 

@@ -1,0 +1,126 @@
+"""The preprocessing configuration: one TOML file that ships the study's defaults.
+
+``analysis/default_config.toml`` is the source of the defaults. A user's file (``--config``)
+overrides any subset of it; unknown sections or keys, values of the wrong type and values out
+of range are refused with one line naming the file and the setting.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+#: Allowed ranges, (section, key) -> (low, high); None leaves a side open. Bounds are inclusive
+#: unless the key is listed in ``_EXCLUSIVE``.
+RANGES: dict[tuple[str, str], tuple[float | None, float | None]] = {}
+_EXCLUSIVE: set[tuple[str, str]] = set()
+
+
+class ConfigError(ValueError):
+    """A configuration problem (one line: file, setting, what to do)."""
+
+
+def default_config() -> dict:
+    """The shipped defaults, as a nested dict ``{stage: {parameter: value}}``."""
+    text = resources.files("analysis").joinpath("default_config.toml").read_text()
+    return tomllib.loads(text)
+
+
+def _merge(base: dict, override: dict, source: str) -> dict:
+    out = copy.deepcopy(base)
+    for section, values in override.items():
+        if section not in base:
+            raise ConfigError(
+                f"{source}: unknown section [{section}]; known sections: {', '.join(base)}"
+            )
+        if not isinstance(values, dict):
+            raise ConfigError(f"{source}: [{section}] must be a table of settings")
+        for key, value in values.items():
+            if key not in base[section]:
+                raise ConfigError(
+                    f"{source}: unknown setting [{section}] {key}; known: "
+                    f"{', '.join(base[section])}"
+                )
+            out[section][key] = value
+    return out
+
+
+def _check_value(section: str, key: str, value: object, default: object, source: str) -> None:
+    where = f"{source}: [{section}] {key} = {value!r}"
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} must be true or false")
+        return
+    if isinstance(default, int | float) and not isinstance(default, bool):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{where} must be a number")
+        if isinstance(default, int) and not isinstance(default, bool) and isinstance(value, float):
+            if not value.is_integer():
+                raise ConfigError(f"{where} must be an integer")
+        if not math.isfinite(float(value)):
+            raise ConfigError(f"{where} must be finite")
+        lo, hi = RANGES.get((section, key), (None, None))
+        exclusive = (section, key) in _EXCLUSIVE
+        if lo is not None and (value < lo or (exclusive and value == lo)):
+            raise ConfigError(f"{where} is out of range: must be {'>' if exclusive else '>='} {lo}")
+        if hi is not None and value > hi:
+            raise ConfigError(f"{where} is out of range: must be <= {hi}")
+        return
+    if isinstance(default, str) and not isinstance(value, str):
+        raise ConfigError(f"{where} must be a string")
+    if isinstance(default, list):
+        if not isinstance(value, list):
+            raise ConfigError(f"{where} must be a list")
+        if default and all(isinstance(d, int | float) for d in default):
+            if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
+                raise ConfigError(f"{where} must be a list of numbers")
+            lo, hi = RANGES.get((section, key), (None, None))
+            if lo is not None and any(v < lo for v in value):
+                raise ConfigError(f"{where} is out of range: every value must be >= {lo}")
+            if hi is not None and any(v > hi for v in value):
+                raise ConfigError(f"{where} is out of range: every value must be <= {hi}")
+
+
+def validate_config(config: dict, *, source: str = "config") -> dict:
+    """Check every setting of a full config against the defaults' types and :data:`RANGES`."""
+    defaults = default_config()
+    merged = _merge(defaults, config, source)
+    for section, values in merged.items():
+        for key, value in values.items():
+            _check_value(section, key, value, defaults[section][key], source)
+    return merged
+
+
+def load_config(path: str | Path | None = None, overrides: dict | None = None) -> dict:
+    """The defaults, overridden by the TOML file at ``path`` and then by ``overrides``."""
+    config = default_config()
+    if path is not None:
+        path = Path(path)
+        if not path.exists():
+            raise ConfigError(f"{path}: config file not found")
+        try:
+            user = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+        config = validate_config(_merge(config, user, str(path)), source=str(path))
+    if overrides:
+        config = validate_config(_merge(config, overrides, "overrides"), source="overrides")
+    return validate_config(config)
+
+
+def config_hash(config: dict) -> str:
+    """SHA-256 of the config in canonical JSON (sorted keys): the cache key's config part."""
+    text = json.dumps(config, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def dump_config(config: dict) -> str:
+    """The config as TOML text (written next to every output)."""
+    import tomli_w
+
+    return tomli_w.dumps(config)
