@@ -17,8 +17,33 @@ from pathlib import Path
 
 #: Allowed ranges, (section, key) -> (low, high); None leaves a side open. Bounds are inclusive
 #: unless the key is listed in ``_EXCLUSIVE``.
-RANGES: dict[tuple[str, str], tuple[float | None, float | None]] = {}
-_EXCLUSIVE: set[tuple[str, str]] = set()
+_POSITIVE = [
+    ("filter", "l_freq"), ("filter", "h_freq"), ("resample", "sfreq"), ("line_noise", "freqs"),
+    ("line_noise", "window_s"), ("line_noise", "bandwidth_hz"), ("line_noise", "flag_sd"),
+    ("bad_channels", "flatline_s"), ("bad_channels", "correlation_window_s"),
+    ("bad_channels", "correlation_band_hz"), ("bad_channels", "line_noise_sd"),
+    ("bad_channels", "deviation_sd"), ("asr", "cutoff"), ("asr", "window_s"), ("asr", "step_s"),
+    ("asr", "window_tolerance_sd"), ("ica", "highpass_hz"),
+]  # fmt: skip
+_FRACTIONS = [
+    ("line_noise", "p_value"), ("bad_channels", "flat_ratio"), ("bad_channels", "correlation"),
+    ("bad_channels", "correlation_max_bad"), ("bad_channels", "ransac_fraction"),
+    ("asr", "calibration_max_bad"), ("asr", "window_criterion"),
+]  # fmt: skip
+RANGES: dict[tuple[str, str], tuple[float | None, float | None]] = {
+    **{k: (0, None) for k in _POSITIVE},
+    **{k: (0, 1) for k in _FRACTIONS},
+    ("line_noise", "harmonics"): (1, 20),
+    ("bad_channels", "ransac_samples"): (1, None),
+    ("ica", "n_components"): (2, None),
+    ("ica", "decim"): (1, None),
+    ("ica", "max_iter"): (1, None),
+    ("ica", "brain_threshold"): (0, 1),
+    ("ica", "rv_threshold"): (0, 1),
+    ("ica", "torch_threads"): (1, None),
+}
+#: Keys whose lower bound is excluded (strictly positive values).
+_EXCLUSIVE: set[tuple[str, str]] = set(_POSITIVE) | set(_FRACTIONS)
 
 
 class ConfigError(ValueError):

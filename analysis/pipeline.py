@@ -163,9 +163,13 @@ def preprocess_recording(
                 from .report import make_report
 
                 make_report(
-                    raw_before=extras["raw_before"], raw_after=clean, log=log, extras=extras,
-                    title=label, path=tmp_dir / paths["report"].name,
-                )  # fmt: skip
+                    raw_before=extras["raw_before"],
+                    raw_after=clean,
+                    log=log,
+                    extras=extras,
+                    title=label,
+                    path=tmp_dir / paths["report"].name,
+                )
             provenance = {
                 "tool": "cogreward preprocess",
                 "tool_version": package_versions().get("cognitive-reward", "unknown"),
@@ -184,15 +188,27 @@ def preprocess_recording(
             _commit(tmp_dir, paths)
         finally:
             shutil.rmtree(tmp_dir, ignore_errors=True)
-        return Outcome(label, "done", seconds=time.perf_counter() - started,
-                       outputs={k: str(v) for k, v in paths.items()})  # fmt: skip
+        return Outcome(
+            label,
+            "done",
+            seconds=time.perf_counter() - started,
+            outputs={k: str(v) for k, v in paths.items()},
+        )
     except (DatasetError, ValueError, RuntimeError, KeyError) as exc:
-        return Outcome(label, "failed", error=f"{label}: {_one_line(exc)}",
-                       seconds=time.perf_counter() - started)  # fmt: skip
+        return Outcome(
+            label,
+            "failed",
+            error=f"{label}: {_one_line(exc)}",
+            seconds=time.perf_counter() - started,
+        )
     except Exception as exc:  # noqa: BLE001 - one bad recording must not stop the others
         logger.debug("%s failed:\n%s", label, traceback.format_exc())
-        return Outcome(label, "failed", error=f"{label}: {type(exc).__name__}: {_one_line(exc)}",
-                       seconds=time.perf_counter() - started)  # fmt: skip
+        return Outcome(
+            label,
+            "failed",
+            error=f"{label}: {type(exc).__name__}: {_one_line(exc)}",
+            seconds=time.perf_counter() - started,
+        )
 
 
 def _write_derivative_description(root: Path) -> None:
@@ -205,11 +221,15 @@ def _write_derivative_description(root: Path) -> None:
             "Name": "Cleaned EEG (cogpipe: the study's EEGLAB pipeline in MNE)",
             "BIDSVersion": "1.10.0",
             "DatasetType": "derivative",
-            "GeneratedBy": [{"Name": "cognitive-reward cogpipe",
-                             "Version": package_versions().get("cognitive-reward", "unknown")}],
+            "GeneratedBy": [
+                {
+                    "Name": "cognitive-reward cogpipe",
+                    "Version": package_versions().get("cognitive-reward", "unknown"),
+                }
+            ],
             "SourceDatasets": [{"URL": "../../"}],
         },
-    )  # fmt: skip
+    )
 
 
 def preprocess_dataset(
@@ -274,8 +294,9 @@ def _bar(iterable, total: int, progress: bool):
 def _run_joblib(root, jobs, config, n_jobs, report, force, progress) -> list[Outcome]:
     from joblib import Parallel, delayed
 
-    calls = (delayed(preprocess_recording)(root, j, config, report=report, force=force)
-             for j in jobs)  # fmt: skip
+    calls = (
+        delayed(preprocess_recording)(root, j, config, report=report, force=force) for j in jobs
+    )
     runner = Parallel(n_jobs=n_jobs, return_as="generator_unordered")
     return list(_bar(runner(calls), len(jobs), progress))
 
@@ -285,8 +306,16 @@ def _run_dask(root, jobs, config, scheduler, report, force, progress) -> list[Ou
 
     with Client(scheduler) as client:
         futures = [
-            client.submit(preprocess_recording, root, j, config, report=report, force=force,
-                          pure=False, key=f"cogpipe-{RecordingKey(**j).label.replace(' ', '_')}")
+            client.submit(
+                preprocess_recording,
+                root,
+                j,
+                config,
+                report=report,
+                force=force,
+                pure=False,
+                key=f"cogpipe-{RecordingKey(**j).label.replace(' ', '_')}",
+            )
             for j in jobs
-        ]  # fmt: skip
+        ]
         return [f.result() for f in _bar(as_completed(futures), len(jobs), progress)]
