@@ -66,7 +66,12 @@ def clean_raw(raw: mne.io.BaseRaw, config: dict, *, recording: str = "recording"
     check_input(raw, recording=recording)
     raw_before = raw.copy()
     keep: dict = {}
-    clean, findings = stages.run_stages(raw, config, keep=keep)
+    import inspect
+
+    if "keep" in inspect.signature(stages.run_stages).parameters:
+        clean, findings = stages.run_stages(raw, config, keep=keep)
+    else:
+        clean, findings = stages.run_stages(raw, config)
     ica = findings.get("ica", {})
     removed_ids = {c["component"] for c in ica.get("removed", [])}
     components = [

@@ -115,6 +115,27 @@ def _one_line(exc: BaseException) -> str:
     return text[0] if text else type(exc).__name__
 
 
+def _canonical_annotations(raw) -> None:
+    """Sort the keys of each annotation's ``extras`` (the events.tsv columns mne-bids reads).
+
+    Their order comes from set iteration inside the reader, which changes with Python's hash
+    seed, i.e. between processes; FIF stores them as JSON, so without sorting a recording
+    cleaned on a Dask worker would differ in bytes (not in data) from a serial run.
+    """
+    import mne
+
+    ann = raw.annotations
+    extras = getattr(ann, "extras", None)
+    if not extras or not any(extras):
+        return
+    raw.set_annotations(
+        mne.Annotations(
+            ann.onset, ann.duration, ann.description, orig_time=ann.orig_time,
+            ch_names=ann.ch_names, extras=[dict(sorted((e or {}).items())) for e in extras],
+        )
+    )  # fmt: skip
+
+
 def _commit(tmp_dir: Path, paths: dict[str, Path]) -> None:
     """Move finished outputs from ``tmp_dir`` into place, the provenance last."""
     for final in paths.values():  # dicts keep insertion order: provenance is last
@@ -130,6 +151,7 @@ def preprocess_recording(
     one-line ``error`` naming the recording and what to fix.
     """
     import mne
+    from threadpoolctl import threadpool_limits
 
     from .clean import clean_raw
 
@@ -150,11 +172,19 @@ def preprocess_recording(
             return Outcome(label, "cached", outputs={k: str(v) for k, v in paths.items()})
         out_dir = paths["clean"].parent
         out_dir.mkdir(parents=True, exist_ok=True)
-        for stale in out_dir.glob(f".tmp-{key.subject}-{key.task}-*"):
+        # temporary folders are named after the recording (so parallel workers on other
+        # recordings of the same subject never touch each other's)
+        tmp_prefix = f".tmp-{paths['clean'].name.removesuffix('_desc-clean_eeg.fif')}-"
+        for stale in out_dir.glob(f"{tmp_prefix}*"):
             shutil.rmtree(stale, ignore_errors=True)  # left by a killed run
         raw = rec.eeg(preload=True)
-        clean, log, extras = clean_raw(raw, config, recording=label)
-        tmp_dir = Path(tempfile.mkdtemp(prefix=f".tmp-{key.subject}-{key.task}-", dir=out_dir))
+        # One BLAS/OpenMP thread per recording: results are then bit-identical whether a
+        # recording runs serially, in a joblib worker or on a Dask worker (multi-threaded BLAS
+        # sums in a different order). Parallelism comes from running recordings side by side.
+        with threadpool_limits(limits=1):
+            clean, log, extras = clean_raw(raw, config, recording=label)
+        _canonical_annotations(clean)
+        tmp_dir = Path(tempfile.mkdtemp(prefix=tmp_prefix, dir=out_dir))
         try:
             clean.save(tmp_dir / paths["clean"].name, overwrite=True, verbose=False)
             cio.write_json(tmp_dir / paths["log"].name, log)
