@@ -225,10 +225,11 @@ def preprocess_recording(
             outputs={k: str(v) for k, v in paths.items()},
         )
     except (DatasetError, ValueError, RuntimeError, KeyError) as exc:
+        msg = _one_line(exc)
         return Outcome(
             label,
             "failed",
-            error=f"{label}: {_one_line(exc)}",
+            error=msg if msg.startswith(label) else f"{label}: {msg}",
             seconds=time.perf_counter() - started,
         )
     except Exception as exc:  # noqa: BLE001 - one bad recording must not stop the others

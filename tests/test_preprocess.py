@@ -170,9 +170,11 @@ def _add_recording(root: Path, raw: mne.io.BaseRaw, task: str) -> None:
     import mne_bids
 
     bp = mne_bids.BIDSPath(
-        subject="01", task=task, acquisition="day", run=1, datatype="eeg", root=root
+        subject="09", task=task, acquisition="day", run=1, datatype="eeg", root=root
     )
-    mne_bids.write_raw_bids(raw, bp, format="BrainVision", allow_preload=True, verbose=False)
+    mne_bids.write_raw_bids(
+        raw, bp, format="BrainVision", allow_preload=True, overwrite=True, verbose=False
+    )
 
 
 def test_bad_recordings_fail_alone_with_one_line(pp_root, tmp_path, capsys):
@@ -194,7 +196,7 @@ def test_bad_recordings_fail_alone_with_one_line(pp_root, tmp_path, capsys):
     assert code == 1
     lines = [line for line in err.splitlines() if line.startswith("error:")]
     assert len(lines) == 3, err
-    assert any("task-short" in line and "10 s" in line for line in lines), lines
+    assert any("sub-09 task-short" in line and "10 s" in line for line in lines), lines
     assert any("task-flat" in line and "flat" in line for line in lines), lines
     assert any("task-unknown" in line and "XYZ1" in line for line in lines), lines
     assert "failed: " in err and "Traceback" not in err
