@@ -44,10 +44,12 @@ demo: $(STAMP)
 	$(BIN)/cogreward simulate --out $(DEMO)/dataset --subjects 3 --duration-s 120 --seed 0 --n-jobs 2 --overwrite
 	$(BIN)/cogreward validate $(DEMO)/dataset
 	$(BIN)/cogreward info $(DEMO)/dataset
+	$(BIN)/cogreward preprocess $(DEMO)/dataset --n-jobs 2
 	@echo
 	@echo "demo outputs:"
 	@echo "  dataset       $(DEMO)/dataset"
 	@echo "  ground truth  $(DEMO)/dataset/derivatives/simulation"
+	@echo "  cleaned EEG   $(DEMO)/dataset/derivatives/cogpipe (one *_desc-clean_report.html per recording)"
 
 bench: $(STAMP)
 	for f in bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
