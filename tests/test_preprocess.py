@@ -89,19 +89,14 @@ def test_rerun_is_a_no_op_and_a_changed_parameter_reruns(pp_root):
     changed = load_config(overrides={"ica": {"rv_threshold": 0.2}})
     copy = pp_root.parent / "changed"
     shutil.copytree(pp_root, copy)
-    outcomes = preprocess_dataset(copy, changed)
+    outcomes = preprocess_dataset(copy, changed, report=False)
     assert [o.status for o in outcomes] == ["done", "done"]
     shutil.rmtree(copy)
 
 
-def test_same_input_same_bytes(pp_root, tmp_path):
-    copy = tmp_path / "dataset"
-    shutil.copytree(pp_root, copy, ignore=shutil.ignore_patterns(PIPELINE))
-    preprocess_dataset(copy, _fast_config(), report=False)
-    assert _digests(copy) == _digests(pp_root)
-
-
 def test_dask_cluster_gives_the_serial_result(pp_root, tmp_path):
+    """Same input and config give byte-identical FIFs: a fresh copy run on 2 Dask worker
+    processes reproduces the serial run of the fixture."""
     from dask.distributed import LocalCluster
 
     copy = tmp_path / "dataset"
