@@ -90,7 +90,10 @@ def _erp_figure(raw_before: mne.io.BaseRaw, raw_after: mne.io.BaseRaw, event: st
     for ax in axes:
         ax.axvline(0, color="k", lw=0.5)
         ax.axvspan(0.3, 0.5, color="0.9", zorder=0)
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+        else:
+            ax.text(0.5, 0.5, f"no {event} events", ha="center", transform=ax.transAxes)
     return fig
 
 
