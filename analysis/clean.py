@@ -66,12 +66,7 @@ def clean_raw(raw: mne.io.BaseRaw, config: dict, *, recording: str = "recording"
     check_input(raw, recording=recording)
     raw_before = raw.copy()
     keep: dict = {}
-    import inspect
-
-    if "keep" in inspect.signature(stages.run_stages).parameters:
-        clean, findings = stages.run_stages(raw, config, keep=keep)
-    else:
-        clean, findings = stages.run_stages(raw, config)
+    clean, findings = stages.run_stages(raw, config, keep=keep)
     ica = findings.get("ica", {})
     removed_ids = {c["component"] for c in ica.get("removed", [])}
     components = [
@@ -95,6 +90,5 @@ def clean_raw(raw: mne.io.BaseRaw, config: dict, *, recording: str = "recording"
         ],
         "findings": findings,
     }
-    extras = {"raw_before": raw_before, "ica": keep.get("ica"), "components": components,
-              "raw_for_ica": keep.get("raw_for_ica")}  # fmt: skip
+    extras = {"raw_before": raw_before, "ica": keep.get("ica"), "components": components}
     return clean, log, extras

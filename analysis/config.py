@@ -12,6 +12,7 @@ import hashlib
 import json
 import math
 import tomllib
+from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 
@@ -22,7 +23,8 @@ _POSITIVE = [
     ("line_noise", "window_s"), ("line_noise", "bandwidth_hz"), ("line_noise", "flag_sd"),
     ("bad_channels", "flatline_s"), ("bad_channels", "correlation_window_s"),
     ("bad_channels", "correlation_band_hz"), ("bad_channels", "line_noise_sd"),
-    ("bad_channels", "deviation_sd"), ("asr", "cutoff"), ("asr", "window_s"), ("asr", "step_s"),
+    ("bad_channels", "deviation_sd"), ("bad_channels", "deviation_highpass_hz"), ("asr", "cutoff"),
+    ("asr", "window_s"), ("asr", "step_s"),
     ("asr", "window_tolerance_sd"), ("ica", "highpass_hz"),
 ]  # fmt: skip
 _FRACTIONS = [
@@ -56,14 +58,18 @@ def default_config() -> dict:
     return tomllib.loads(text)
 
 
-def _merge(base: dict, override: dict, source: str) -> dict:
-    out = copy.deepcopy(base)
-    for section, values in override.items():
+def merge_sections(base: Mapping, override: Mapping | None, source: str) -> dict:
+    """``base`` (``{section: {key: value}}``) overridden by ``override``, deep-copied.
+
+    Raises :class:`ConfigError` (a ValueError) naming ``source`` for an unknown section or key.
+    """
+    out = copy.deepcopy(dict(base))
+    for section, values in (override or {}).items():
         if section not in base:
             raise ConfigError(
                 f"{source}: unknown section [{section}]; known sections: {', '.join(base)}"
             )
-        if not isinstance(values, dict):
+        if not isinstance(values, Mapping):
             raise ConfigError(f"{source}: [{section}] must be a table of settings")
         for key, value in values.items():
             if key not in base[section]:
@@ -114,7 +120,7 @@ def _check_value(section: str, key: str, value: object, default: object, source:
 def validate_config(config: dict, *, source: str = "config") -> dict:
     """Check every setting of a full config against the defaults' types and :data:`RANGES`."""
     defaults = default_config()
-    merged = _merge(defaults, config, source)
+    merged = merge_sections(defaults, config, source)
     for section, values in merged.items():
         for key, value in values.items():
             _check_value(section, key, value, defaults[section][key], source)
@@ -132,9 +138,9 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
             user = tomllib.loads(path.read_text())
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{path}: not valid TOML ({exc})") from None
-        config = validate_config(_merge(config, user, str(path)), source=str(path))
+        config = validate_config(merge_sections(config, user, str(path)), source=str(path))
     if overrides:
-        config = validate_config(_merge(config, overrides, "overrides"), source="overrides")
+        config = validate_config(merge_sections(config, overrides, "overrides"), source="overrides")
     return validate_config(config)
 
 

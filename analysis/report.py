@@ -148,9 +148,7 @@ def make_report(
     components = extras.get("components", [])
     if ica is not None:
         picks = list(range(ica.n_components_))
-        comp_figs = ica.plot_components(
-            picks=picks, inst=extras.get("raw_for_ica"), show=False, verbose=False
-        )
+        comp_figs = ica.plot_components(picks=picks, show=False, verbose=False)
         comp_figs = comp_figs if isinstance(comp_figs, list) else [comp_figs]
         by_index = {c["component"]: c for c in components}
         for fig in comp_figs:

@@ -31,7 +31,6 @@ names the setting (``"asr.cutoff=0 must be > 0 ..."``) or what is wrong with the
 
 from __future__ import annotations
 
-import copy
 import logging
 import math
 import resource
@@ -84,11 +83,12 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "ransac_fraction": 0.25,
         "line_noise_sd": 4.0,
         "deviation_sd": 5.0,
+        "deviation_highpass_hz": 2.0,
         "bridged": True,
         "random_state": 97,
     },
     "asr": {
-        "cutoff": 20.0,
+        "cutoff": 30.0,
         "method": "euclid",
         "window_s": 0.5,
         "step_s": 0.125,
@@ -101,7 +101,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "method": "picard",
         "extended": True,
         "ortho": False,
-        "n_components": 8,
+        "n_components": 7,
         "highpass_hz": 1.0,
         "decim": 3,
         "max_iter": 500,
@@ -387,7 +387,6 @@ def remove_line_noise(
     bandwidth_hz: float = 2.0,
     p_value: float = 0.01,
     flag_sd: float = 4.0,
-    n_jobs: int = 1,
 ) -> tuple[mne.io.BaseRaw, dict]:
     """Remove mains interference in the spirit of CleanLine (multitaper regression).
 
@@ -422,8 +421,6 @@ def remove_line_noise(
         Significance of the F-test for a sinusoid to be removed, in (0, 1).
     flag_sd : float
         Outlier threshold (robust SD) for marking channels with excess line noise; 0 disables.
-    n_jobs : int
-        Parallel jobs for the fit (MNE ``n_jobs``).
 
     Returns
     -------
@@ -463,11 +460,15 @@ def remove_line_noise(
         "line_noise.p_value", p_value, low=0.0, high=1.0, low_open=True, high_open=True
     )
     flag_sd = _check_number("line_noise.flag_sd", flag_sd, low=0.0)
-    n_jobs = _check_number("line_noise.n_jobs", n_jobs, low=1, integer=True)
 
     targets = sorted({round(f * k, 6) for f in freqs for k in range(1, harmonics + 1)})
     removed = [f for f in targets if f < nyquist - 1.0]
     skipped = [f for f in targets if f not in removed]
+    if not removed:
+        raise _fail(
+            f"line_noise.freqs={freqs} lie within 1 Hz of the Nyquist frequency ({nyquist:g} Hz); "
+            "nothing can be removed"
+        )
     before = _line_power(raw, picks, removed)
     if method == "spectrum_fit":
         raw.notch_filter(
@@ -477,13 +478,10 @@ def remove_line_noise(
             filter_length=f"{window_s}s",
             mt_bandwidth=bandwidth_hz,
             p_value=p_value,
-            n_jobs=n_jobs,
             verbose=False,
         )
     else:
-        raw.notch_filter(
-            removed, picks=picks, method="fir", phase="zero", n_jobs=n_jobs, verbose=False
-        )
+        raw.notch_filter(removed, picks=picks, method="fir", phase="zero", verbose=False)
     after = _line_power(raw, picks, removed)
 
     names = [raw.ch_names[p] for p in picks]
@@ -541,6 +539,15 @@ def _longest_flat_run(data: np.ndarray, tol: float) -> np.ndarray:
     return out
 
 
+def _robust_amplitude_z(data: np.ndarray) -> np.ndarray:
+    """pyprep's deviation z-score: (IQR amplitude - median) / IQR spread of the amplitudes."""
+    iqr_to_sd = 0.7413
+    q75, q25 = np.percentile(data, [75, 25], axis=1)
+    amplitude = iqr_to_sd * (q75 - q25)
+    spread = iqr_to_sd * np.subtract(*np.percentile(amplitude, [75, 25]))
+    return (amplitude - np.median(amplitude)) / max(spread, np.finfo(float).tiny)
+
+
 def _sphere_origin(info: mne.Info) -> np.ndarray:
     """Centre (m) of the sphere fitted to the EEG positions (MNE's ``origin="auto"``)."""
     _, origin, _ = mne.bem.fit_sphere_to_headshape(
@@ -578,6 +585,7 @@ def find_bad_channels(
     ransac_fraction: float = 0.25,
     line_noise_sd: float = 4.0,
     deviation_sd: float = 5.0,
+    deviation_highpass_hz: float = 2.0,
     bridged: bool = True,
     random_state: int = 97,
 ) -> tuple[mne.io.BaseRaw, dict]:
@@ -592,7 +600,12 @@ def find_bad_channels(
         ``flat_ratio`` times the median channel's. A disconnected input often shows amplifier
         noise (0.1-1 uV) rather than a true flat line, which the first two miss.
     ``deviation``
-        pyprep's robust amplitude z-score above ``deviation_sd`` (the "std" criterion).
+        pyprep's robust amplitude z-score (IQR-based amplitude against the channels' median and
+        IQR-based spread) above ``deviation_sd`` (the "std" criterion), computed above
+        ``deviation_highpass_hz``. Below 2 Hz, ocular potentials (blinks; in driving, more
+        than one saccade a second) raise the amplitude of the frontal channels legitimately:
+        on 0.5 Hz data AF7/AF8 reached z = 4.5-5.4 in simulated recordings (flagged once in
+        eight), above 2 Hz they stay below 2 while noisy channels reach z > 40.
     ``line_noise``
         clean_rawdata's LineNoiseCriterion: noise above 50 Hz relative to the signal below
         45 Hz, robust z-score above ``line_noise_sd`` (pyprep's ``find_bad_by_hfnoise`` uses the
@@ -642,6 +655,8 @@ def find_bad_channels(
         Robust z-score threshold of the line-noise criterion.
     deviation_sd : float
         Robust z-score threshold of the deviation criterion.
+    deviation_highpass_hz : float
+        High-pass (Hz) of the data the deviation criterion measures.
     bridged : bool
         Run the bridge check.
     random_state : int
@@ -701,6 +716,15 @@ def find_bad_channels(
         "bad_channels.line_noise_sd", line_noise_sd, low=0.0, low_open=True
     )
     deviation_sd = _check_number("bad_channels.deviation_sd", deviation_sd, low=0.0, low_open=True)
+    deviation_highpass_hz = _check_number(
+        "bad_channels.deviation_highpass_hz",
+        deviation_highpass_hz,
+        low=0.0,
+        low_open=True,
+        high=sfreq / 2.0,
+        high_open=True,
+        hint=" (Hz)",
+    )
     if not isinstance(bridged, bool):
         raise _fail(f"bad_channels.bridged={bridged!r} must be true or false")
     random_state = _check_number("bad_channels.random_state", random_state, low=0, integer=True)
@@ -736,18 +760,25 @@ def find_bad_channels(
     finally:
         raw.info["bads"] = original_bads
     by["flat"] = _names(raw, by["flat"] + noisy.bad_by_flat + noisy.bad_by_nan)
-    noisy.find_bad_by_deviation(deviation_threshold=deviation_sd)
     noisy.find_bad_by_hfnoise(HF_zscore_threshold=line_noise_sd)
-    by["deviation"] = _names(raw, noisy.bad_by_deviation)
     by["line_noise"] = _names(raw, noisy.bad_by_hf_noise)
-
-    # correlation criterion: RANSAC (pyprep) in the given band, positions about the sphere centre
     usable_names = list(noisy.ch_names_new)
     eeg = np.asarray(noisy.EEGData)
     del noisy
+
+    # deviation: pyprep's robust amplitude z-score, above deviation_highpass_hz
+    above = mne.filter.filter_data(eeg, sfreq, deviation_highpass_hz, None, verbose=False)
+    z = _robust_amplitude_z(above)
+    del above
+    by["deviation"] = _names(
+        raw, [n for n, zz in zip(usable_names, z, strict=True) if zz > deviation_sd]
+    )
+
+    # correlation criterion: RANSAC (pyprep) in the given band, positions about the sphere centre
     excluded = set(by["flat"] + by["deviation"] + by["line_noise"])
     origin = _sphere_origin(raw.info)
-    pos = raw._get_channel_positions(usable_names) - origin
+    pos = np.array([raw.info["chs"][raw.ch_names.index(n)]["loc"][:3] for n in usable_names])
+    pos -= origin
     banded = mne.filter.filter_data(
         eeg, sfreq, band[0] if band[0] > 0 else None, band[1], verbose=False
     )
@@ -781,11 +812,13 @@ def find_bad_channels(
     if bridged:
         from mne.preprocessing import compute_bridged_electrodes
 
-        probe = raw.copy().pick(picks)
-        probe.info["bads"] = _names(probe, bad_so_far)
-        bridged_idx, _ = compute_bridged_electrodes(probe, verbose=False)
-        found = [(probe.ch_names[i], probe.ch_names[j]) for i, j in bridged_idx]
-        del probe
+        original_bads = list(raw.info["bads"])
+        raw.info["bads"] = _names(raw, original_bads + sorted(bad_so_far))
+        try:  # it copies the recording and leaves out the channels in info["bads"]
+            bridged_idx, _ = compute_bridged_electrodes(raw, verbose=False)
+        finally:
+            raw.info["bads"] = original_bads
+        found = [(raw.ch_names[i], raw.ch_names[j]) for i, j in bridged_idx]
         if found:
             good_names = [n for n in usable_names if n not in bad_so_far]
             index = {n: k for k, n in enumerate(usable_names)}
@@ -857,7 +890,7 @@ def _unrepaired(
 def repair_bursts_asr(
     raw: mne.io.BaseRaw,
     *,
-    cutoff: float = 20.0,
+    cutoff: float = 30.0,
     method: str = "euclid",
     window_s: float = 0.5,
     step_s: float = 0.125,
@@ -870,11 +903,14 @@ def repair_bursts_asr(
     clean_rawdata's BurstCriterion is the ``cutoff``: the number of standard deviations of the
     clean calibration data's component RMS above which a component of a window is treated as
     artifact and reconstructed from the rest. Its scripted default (``clean_artifacts``) is 5,
-    aggressive; the GUI (``pop_clean_rawdata``) proposes 20, which the ASR evaluations
-    (Chang et al. 2020, IEEE TBME) recommend (20-30) so that brain activity is not distorted.
-    The default here is 20: it repairs electrode pops and muscle bursts and leaves ocular
-    activity and the P3 to ICA (with 5, ASR rewrites every blink and saccade, which leaves ICA
-    no clean ocular component and its corrections of the frontal channels inexact).
+    aggressive; the GUI (``pop_clean_rawdata``) proposes 20; the ASR evaluation of Chang et al.
+    (2020, IEEE TBME) recommends 20-30 so that brain activity is not distorted. The default
+    here is 30, the conservative end of that range, because this task is gaze-heavy (more than
+    one saccade a second). On simulated recordings, cutoff 5 repaired 70-95 % of the time and
+    halved the P3 at Pz; in paired simulations (the same recording with and without the P3,
+    eight seeds) 20 repaired 12-49 % of the time (ocular activity) and kept 81-95 % of the P3,
+    30 repaired 2-28 % and kept 84-100 % (92-100 % after ICA). Pops and muscle bursts are still
+    repaired at 30; ocular activity is left to ICA.
 
     Calibration follows clean_rawdata: the windows of the recording itself in which at most
     ``calibration_max_bad`` of the channels are beyond [-3.5, 5] SD (``ASR.fit``). The
@@ -882,9 +918,10 @@ def repair_bursts_asr(
     (Yule-Walker-shaped) data in a ``window_s`` window centred on that point decides which
     components exceed the thresholds; the reconstruction matrix is blended (raised cosine)
     between update points. Windows the reconstruction cannot repair -- clean_rawdata's
-    WindowCriterion: more than ``window_criterion`` of the channels still above
-    ``window_tolerance_sd`` SD of the clean RMS distribution -- become ``BAD_ASR``
-    annotations (the data there are kept; epoching with ``reject_by_annotation`` drops them).
+    WindowCriterion: more than ``window_criterion`` of the channels whose RMS after repair is
+    still more than ``window_tolerance_sd`` robust SD (median, MAD) above their RMS in the
+    calibration windows -- become ``BAD_ASR`` annotations (the data there are kept; epoching
+    with ``reject_by_annotation`` drops them).
     Channels in ``raw.info["bads"]`` are neither used nor changed.
 
     Parameters
@@ -917,7 +954,7 @@ def repair_bursts_asr(
     from meegkit.asr import ASR, asr_process
     from meegkit.utils.asr import yulewalk_filter
 
-    picks = _check_raw(raw, "asr", min_good=4)
+    _check_raw(raw, "asr", min_good=4)
     sfreq = raw.info["sfreq"]
     good = _eeg_picks(raw, exclude="bads")
     n_ch = good.size
@@ -948,7 +985,6 @@ def repair_bursts_asr(
     window_tolerance_sd = _check_number(
         "asr.window_tolerance_sd", window_tolerance_sd, low=0.0, low_open=True, hint=" (SD)"
     )
-    del picks
 
     data_uv = raw.get_data(picks=good) * 1e6  # meegkit's tolerances assume microvolts
     n_times = data_uv.shape[1]
@@ -1106,7 +1142,7 @@ def fit_ica(
     method: str = "picard",
     extended: bool = True,
     ortho: bool = False,
-    n_components: int | float = 8,
+    n_components: int | float = 7,
     highpass_hz: float = 1.0,
     decim: int = 3,
     max_iter: int = 500,
@@ -1118,9 +1154,20 @@ def fit_ica(
     (ICLabel's training decompositions); the study used AMICA. The copy is high-passed at
     ``highpass_hz`` (1 Hz: slow drifts make ICA unstable) and the fit uses every ``decim``-th
     sample (ICA needs the spatial statistics, not the spectrum; 360 s at 250 Hz with decim 3
-    leaves 30 000 samples, 33 per squared component for 30 components). ``BAD_*`` annotated
+    leave 30 000 samples, 600 per squared component for 7 components). ``BAD_*`` annotated
     spans are left out. The number of components is capped at the data's rank, which
-    interpolation and the average reference reduce (64 channels, k interpolated: 63 - k).
+    interpolation and the average reference reduce (64 channels, k interpolated: 63 - k); the
+    PCA dimensions beyond ``n_components`` are kept unchanged by :func:`apply_ica`.
+
+    Why 7 components: the removal rule (brain probability < 0.5 OR dipole residual variance
+    > 0.15) removes every component that is not a clean dipolar brain source. The simulated
+    background is Gaussian activity of ~300 dipoles, which no ICA can unmix: every component
+    beyond the ocular and alpha ones is an arbitrary, non-dipolar mixture (residual variance
+    0.2-0.7), and each one removed takes part of the P3 with it. In paired simulations the
+    fraction of the P3 kept at Pz was 0.92-1.04 with 7 components (blinks at Fp1 reduced to
+    3-6 %), 0.61-1.06 with 8, 0.18-0.95 with 10 and 0.41-0.74 with 15 (about 0.3-0.4 with 30
+    on whole datasets); with 4 the ocular components absorb part of the P3. On real recordings
+    with dipolar brain components (the study's AMICA at full rank) raise ``n_components``.
 
     Parameters
     ----------
@@ -1493,24 +1540,16 @@ def _peak_rss_mb() -> float:
 def merge_config(config: Mapping | None) -> dict[str, dict[str, Any]]:
     """:data:`DEFAULTS` overridden by ``config`` (``{stage: {param: value}}``).
 
-    Raises ValueError for an unknown stage or parameter.
+    Raises ValueError (:class:`analysis.config.ConfigError`) for an unknown stage or parameter.
     """
-    merged = copy.deepcopy(DEFAULTS)
-    for stage, params in (config or {}).items():
-        if stage not in merged:
-            raise _fail(f"config: unknown stage {stage!r}; known stages: {', '.join(merged)}")
-        if not isinstance(params, Mapping):
-            raise _fail(f"config: {stage} must be a table of parameters, got {params!r}")
-        for key, value in params.items():
-            if key not in merged[stage]:
-                raise _fail(
-                    f"config: unknown parameter {stage}.{key}; known: {', '.join(merged[stage])}"
-                )
-            merged[stage][key] = value
-    return merged
+    from .config import merge_sections
+
+    return merge_sections(DEFAULTS, config, "config")
 
 
-def _ica_stage(raw: mne.io.BaseRaw, params: Mapping) -> tuple[mne.io.BaseRaw, dict]:
+def _ica_stage(
+    raw: mne.io.BaseRaw, params: Mapping, keep: dict | None = None
+) -> tuple[mne.io.BaseRaw, dict]:
     fit_keys = (
         "method",
         "extended",
@@ -1532,6 +1571,8 @@ def _ica_stage(raw: mne.io.BaseRaw, params: Mapping) -> tuple[mne.io.BaseRaw, di
     ica, dipoles = fit_component_dipoles(raw, ica, rv_threshold=params["rv_threshold"])
     exclude, removed = select_components(labels, dipoles)
     raw, applied = apply_ica(raw, ica, exclude=exclude)
+    if keep is not None:
+        keep["ica"] = ica
     components = [
         {**comp, "residual_variance": dipoles["residual_variance"][comp["component"]]}
         for comp in labels["components"]
@@ -1552,6 +1593,7 @@ def run_stages(
     config: Mapping | None = None,
     *,
     callback: Callable[[str, dict], None] | None = None,
+    keep: dict | None = None,
 ) -> tuple[mne.io.BaseRaw, dict[str, dict]]:
     """Run every stage in order (filter, resample, line_noise, bad_channels, asr, interpolate,
     ica) on ``raw``, in place.
@@ -1565,6 +1607,9 @@ def run_stages(
         fitting, labelling, dipole fitting and removal.
     callback : callable | None
         Called as ``callback(stage, findings)`` after each stage (e.g. for progress).
+    keep : dict | None
+        When given, receives the objects behind the findings: ``keep["ica"]`` is the fitted
+        :class:`mne.preprocessing.ICA` with ``exclude`` set (for topographies in a report).
 
     Returns
     -------
@@ -1586,7 +1631,7 @@ def run_stages(
         ("bad_channels", lambda r: find_bad_channels(r, **params["bad_channels"])),
         ("asr", lambda r: repair_bursts_asr(r, **params["asr"])),
         ("interpolate", lambda r: interpolate_and_reference(r, **params["interpolate"])),
-        ("ica", lambda r: _ica_stage(r, params["ica"])),
+        ("ica", lambda r: _ica_stage(r, params["ica"], keep)),
     ]
     findings: dict[str, dict] = {}
     for name, step in steps:

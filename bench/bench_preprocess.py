@@ -1,0 +1,166 @@
+"""Benchmark of the preprocessing stages: seconds and peak memory per stage for one session.
+
+Simulates one participant's braking sessions (default 360 s, the study's ~6-minute session;
+simulation time is not counted) unless ``--root`` names an existing dataset, loads the first
+recording and runs :func:`analysis.stages.run_stages` with the shipped defaults. Prints, per
+stage, the wall-clock seconds and the peak resident memory during the stage (Linux VmHWM,
+reset before each stage), then the total against the baseline measured on this 2-core machine
+before optimisation (51 s, 2.7 GB peak, ICA 22 s) and the goal (<= 30 s, <= 2 GB).
+
+``--unoptimised`` also runs, in the same process and on the same recording, the configuration
+that the optimisation replaced (ICA on every component the rank allows, no decimation), so that
+its ratio is measured in the same run. Imports of the heavy packages (mne-icalabel/torch,
+meegkit/pyriemann, pyprep) are done first and timed separately: a pipeline over many recordings
+pays them once.
+
+Usage::
+
+    python bench/bench_preprocess.py [--root DIR] [--duration-s 360] [--repeats 1]
+                                     [--unoptimised] [--linearity]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+import mne
+
+#: Measured on this machine before optimisation (seconds, MB).
+BASELINE_TOTAL_S = 51.0
+BASELINE_PEAK_MB = 2700.0
+BASELINE_ICA_S = 22.0
+GOAL_TOTAL_S = 30.0
+GOAL_PEAK_MB = 2000.0
+
+logger = logging.getLogger("bench_preprocess")
+
+
+def _warm_imports() -> float:
+    started = time.perf_counter()
+    import meegkit.asr  # noqa: F401  (pyriemann, scikit-learn)
+    import mne_icalabel  # noqa: F401
+    import pyprep  # noqa: F401
+    import torch  # noqa: F401
+
+    import analysis.stages  # noqa: F401
+
+    return time.perf_counter() - started
+
+
+def _recording(root: Path | None, duration_s: float, tmp: Path) -> tuple[mne.io.BaseRaw, str]:
+    from cogdata import Dataset
+
+    if root is None:
+        from cogdata.simulate import SimulationConfig, simulate_dataset
+
+        root = tmp / "dataset"
+        started = time.perf_counter()
+        simulate_dataset(
+            root,
+            SimulationConfig(n_subjects=1, seed=2024, duration_s=duration_s, sessions="braking"),
+        )
+        print(f"simulated {root} in {time.perf_counter() - started:.1f} s (not counted)")
+    rec = Dataset(root).recordings()[0]
+    return rec.eeg(preload=True), repr(rec)
+
+
+def _run(raw: mne.io.BaseRaw, config: dict | None) -> dict:
+    from analysis.stages import run_stages
+
+    started = time.perf_counter()
+    _, findings = run_stages(raw.copy(), config)
+    findings["_total_s"] = time.perf_counter() - started
+    return findings
+
+
+def _print(label: str, findings: dict) -> None:
+    print(f"\n{label}")
+    print(f"  {'stage':<14}{'seconds':>9}{'peak MB':>10}")
+    for stage, found in findings.items():
+        if stage.startswith("_"):
+            continue
+        print(f"  {stage:<14}{found['seconds']:>9.2f}{found['peak_mb']:>10.0f}")
+    peak = max(f["peak_mb"] for s, f in findings.items() if not s.startswith("_"))
+    print(f"  {'total':<14}{findings['_total_s']:>9.2f}{peak:>10.0f}")
+    method = next(iter(findings.values()))["peak_mb_method"]
+    print(f"  (peak MB: {method}; the process holds the recording and the imports too)")
+    ica = findings["ica"]
+    print(
+        f"  ICA: {ica['n_components']} components of rank {ica['rank']}, "
+        f"{ica['n_samples']} samples (decim {ica['decim']}), {ica['n_iter']} iterations, "
+        f"{ica['n_excluded']} removed"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--root", type=Path, default=None, help="existing dataset to use")
+    parser.add_argument("--duration-s", type=float, default=360.0, help="simulated session (s)")
+    parser.add_argument("--repeats", type=int, default=1, help="runs; the fastest is reported")
+    parser.add_argument(
+        "--unoptimised", action="store_true", help="also run the pre-optimisation ICA config"
+    )
+    parser.add_argument(
+        "--linearity", action="store_true", help="also run the first half, to check time ~ duration"
+    )
+    args = parser.parse_args()
+    mne.set_log_level("ERROR")
+    logging.basicConfig(level=logging.WARNING)
+
+    import_s = _warm_imports()
+    # the temporary dataset must outlive the runs: mne keeps the file names of the raw
+    with tempfile.TemporaryDirectory() as tmp:
+        raw, label = _recording(args.root, args.duration_s, Path(tmp))
+        _benchmark(raw, label, import_s, args)
+    maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(f"\nprocess peak RSS over everything (ru_maxrss): {maxrss:.0f} MB")
+
+
+def _benchmark(raw: mne.io.BaseRaw, label: str, import_s: float, args) -> None:
+    duration = raw.n_times / raw.info["sfreq"]
+    print(f"{label}: {duration:.0f} s, {len(raw.ch_names)} channels, {raw.info['sfreq']:g} Hz")
+    print(f"imports (once per process, not in the totals): {import_s:.2f} s")
+
+    runs = [_run(raw, None) for _ in range(max(1, args.repeats))]
+    best = min(runs, key=lambda f: f["_total_s"])
+    _print("defaults (analysis.stages.DEFAULTS)", best)
+
+    total = best["_total_s"]
+    peak = max(f["peak_mb"] for s, f in best.items() if not s.startswith("_"))
+    print("\nagainst the baseline measured before optimisation (same machine):")
+    print(
+        f"  total {total:.1f} s vs {BASELINE_TOTAL_S:.0f} s: x{BASELINE_TOTAL_S / total:.2f} "
+        f"faster (goal <= {GOAL_TOTAL_S:.0f} s: {'met' if total <= GOAL_TOTAL_S else 'NOT met'})"
+    )
+    print(
+        f"  peak {peak:.0f} MB vs {BASELINE_PEAK_MB:.0f} MB: x{BASELINE_PEAK_MB / peak:.2f} "
+        f"smaller (goal <= {GOAL_PEAK_MB:.0f} MB: {'met' if peak <= GOAL_PEAK_MB else 'NOT met'})"
+    )
+    print(f"  ICA {best['ica']['seconds']:.1f} s vs {BASELINE_ICA_S:.0f} s")
+
+    if args.linearity:
+        half = raw.copy().crop(0.0, duration / 2.0, include_tmax=False)
+        short = _run(half, None)
+        print(
+            f"\nlinearity: {duration / 2:.0f} s took {short['_total_s']:.1f} s, "
+            f"{duration:.0f} s took {total:.1f} s: ratio {total / short['_total_s']:.2f} "
+            "(2.00 = linear)"
+        )
+
+    if args.unoptimised:
+        rank = best["ica"]["rank"]
+        slow = _run(raw, {"ica": {"n_components": rank, "decim": 1}})
+        _print(f"unoptimised ICA (n_components={rank}, decim=1), same run", slow)
+        print(
+            f"\n  defaults vs unoptimised, same run: total x{slow['_total_s'] / total:.2f}, "
+            f"ICA x{slow['ica']['seconds'] / best['ica']['seconds']:.2f}"
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,532 @@
+"""Truths of the preprocessing stages: the simulator's ground truth is what the stages recover.
+
+One small dataset (2 participants x 4 braking sessions x 180 s) is simulated once for the module
+and every recording is cleaned once with the shipped defaults (:data:`analysis.stages.DEFAULTS`);
+the truth tests then compare what the stages found or left with
+``derivatives/simulation/``. Each assertion states its tolerance. Bad-input tests use a short
+piece of one recording.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis import stages
+from analysis.stages import (
+    DEFAULTS,
+    filter_raw,
+    find_bad_channels,
+    fit_component_dipoles,
+    fit_ica,
+    interpolate_and_reference,
+    label_components,
+    remove_line_noise,
+    repair_bursts_asr,
+    resample_raw,
+    run_stages,
+)
+from cogdata import Dataset
+
+SEED = 2025
+N_SUBJECTS = 2
+DURATION_S = 180.0
+EOG_CHANNELS = ("Fp1", "Fp2", "F7", "F8")
+P3_WINDOW_S = (0.3, 0.5)
+
+
+# --------------------------------------------------------------------------- fixtures
+
+
+@pytest.fixture(scope="module")
+def braking_root(tmp_path_factory):
+    from cogdata.simulate import SimulationConfig, simulate_dataset
+
+    root = tmp_path_factory.mktemp("stages") / "dataset"
+    config = SimulationConfig(
+        n_subjects=N_SUBJECTS, seed=SEED, duration_s=DURATION_S, sessions="braking"
+    )
+    simulate_dataset(root, config, n_jobs=2)
+    return root
+
+
+def _truth(root, name: str) -> pd.DataFrame:
+    return pd.read_csv(
+        root / "derivatives" / "simulation" / f"{name}.tsv",
+        sep="\t",
+        dtype={"subject": str, "run": str, "bad_channels": str, "bad_channel_kinds": str},
+        keep_default_na=False,
+    )
+
+
+def _rows(table: pd.DataFrame, key) -> pd.DataFrame:
+    return table[
+        (table["subject"] == key.subject)
+        & (table["task"] == key.task)
+        & (table["acq"] == key.acq)
+        & (table["run"] == str(key.run))
+    ]
+
+
+def _line_power_db(raw, channels: list[str], freq: float) -> np.ndarray:
+    """Power (dB re V^2) within +-1 Hz of ``freq``, Welch, 4 s segments."""
+    n_fft = int(4 * raw.info["sfreq"])
+    psd = raw.compute_psd(method="welch", picks=channels, n_fft=n_fft, verbose=False)
+    data, f = psd.get_data(return_freqs=True)
+    band = np.abs(f - freq) <= 1.0
+    return 10 * np.log10(data[:, band].sum(axis=1))
+
+
+def _bad_mask(raw) -> np.ndarray:
+    mask = np.zeros(raw.n_times, dtype=bool)
+    sfreq = raw.info["sfreq"]
+    for annot in raw.annotations:
+        if annot["description"].upper().startswith("BAD"):
+            start = int(round((annot["onset"] - raw.first_time) * sfreq))
+            mask[max(start, 0) : start + int(round(annot["duration"] * sfreq)) + 1] = True
+    return mask
+
+
+@pytest.fixture(scope="module")
+def processed(braking_root) -> list[dict]:
+    """Every recording cleaned once; the traces the truth tests need, before and after."""
+    recordings = _truth(braking_root, "recordings")
+    artifacts = _truth(braking_root, "artifacts")
+    trials = _truth(braking_root, "trials")
+    out = []
+    for rec in Dataset(braking_root):
+        raw = rec.eeg(preload=True)
+        reference = raw.copy()  # the raw data, band-passed and resampled as the pipeline does
+        filter_raw(reference)
+        resample_raw(reference)
+        cleaned, findings = run_stages(raw)
+        truth = _rows(recordings, rec.key).iloc[0]
+        blinks = _rows(artifacts, rec.key)
+        good = [c for c in cleaned.ch_names if c not in truth["bad_channels"].split(",")]
+        out.append(
+            {
+                "key": rec.key,
+                "findings": findings,
+                "truth_bads": [c for c in truth["bad_channels"].split(",") if c],
+                "truth_kinds": [k for k in truth["bad_channel_kinds"].split(",") if k],
+                "sfreq": cleaned.info["sfreq"],
+                "reference": reference.get_data(picks=["Fp1", "Pz"]) * 1e6,
+                "cleaned": cleaned.get_data(picks=["Fp1", "Pz"]) * 1e6,
+                "bad_mask": _bad_mask(cleaned),
+                "blinks": blinks.loc[blinks["type"] == "blink", "onset_s"].astype(float).values,
+                "trials": _rows(trials, rec.key),
+                "line_db_before": _line_power_db(reference, good, 50.0),
+                "line_db_after": _line_power_db(cleaned, good, 50.0),
+            }
+        )
+    return out
+
+
+def _locked(trace: np.ndarray, onsets, sfreq: float, tmin: float, tmax: float, mask=None):
+    """Baseline-corrected segments (n, n_times) and their times; ``mask`` drops BAD samples."""
+    i0, i1 = int(round(tmin * sfreq)), int(round(tmax * sfreq))
+    segments = []
+    for onset in onsets:
+        centre = int(round(onset * sfreq))
+        if centre + i0 < 0 or centre + i1 > trace.size:
+            continue
+        if mask is not None and mask[centre + i0 : centre + i1].any():
+            continue
+        segment = trace[centre + i0 : centre + i1]
+        segments.append(segment - segment[:-i0].mean())
+    return np.array(segments), np.arange(i0, i1) / sfreq
+
+
+# --------------------------------------------------------------------------- truths
+
+
+def test_bad_channels_f1(processed):
+    """Detected vs injected bad channels over the dataset: F1 >= 0.9.
+
+    A detected channel is a true positive when the truth names it. For a bridged pair the truth
+    names the copy; the detector marks the member whose signal disagrees with the spline
+    prediction of its own site, so marking the other member counts as one false positive and
+    one false negative (no credit for "found the pair").
+    """
+    tp = fp = fn = 0
+    report = []
+    for rec in processed:
+        found = set(rec["findings"]["bad_channels"]["bad_channels"])
+        truth = set(rec["truth_bads"])
+        tp += len(found & truth)
+        fp += len(found - truth)
+        fn += len(truth - found)
+        report.append(f"{rec['key'].label}: truth {sorted(truth)} found {sorted(found)}")
+    f1 = 2 * tp / (2 * tp + fp + fn)
+    print(f"bad channels: F1 {f1:.3f} (tp {tp}, fp {fp}, fn {fn})")
+    assert f1 >= 0.9, f"F1 {f1:.3f} (tp {tp}, fp {fp}, fn {fn}):\n" + "\n".join(report)
+
+
+def test_no_false_positives_on_eog_channels(processed):
+    """Fp1, Fp2, F7 and F8 (blink and saccade channels, never bad in the simulation): 0 flagged."""
+    flagged = {
+        rec["key"].label: sorted(
+            set(rec["findings"]["bad_channels"]["bad_channels"]) & set(EOG_CHANNELS)
+        )
+        for rec in processed
+    }
+    assert not any(flagged.values()), flagged
+
+
+def test_every_bad_channel_kind_is_found(processed):
+    """Each kind the simulator injects (flat, noisy, bridged) is found at least once."""
+    found_kinds = set()
+    for rec in processed:
+        found = set(rec["findings"]["bad_channels"]["bad_channels"])
+        pairs = zip(rec["truth_bads"], rec["truth_kinds"], strict=True)
+        found_kinds |= {kind for channel, kind in pairs if channel in found}
+    injected = {k for rec in processed for k in rec["truth_kinds"]}
+    assert injected <= found_kinds, (injected, found_kinds)
+
+
+def test_line_noise_drops_by_20_db(processed):
+    """50 Hz power (median over good channels) drops by >= 20 dB in every recording.
+
+    Checked twice: the line-noise stage's own figure (Welch PSD before and after on the same
+    data) and, independently, the raw band-passed data against the fully cleaned data.
+    """
+    stage_db = [rec["findings"]["line_noise"]["line_noise_reduction_db"] for rec in processed]
+    end_db = [float(np.median(r["line_db_before"] - r["line_db_after"])) for r in processed]
+    print(f"line noise reduction: stage {min(stage_db):.1f}-{max(stage_db):.1f} dB, "
+          f"end to end {min(end_db):.1f}-{max(end_db):.1f} dB")  # fmt: skip
+    assert min(stage_db) >= 20.0, stage_db
+    assert min(end_db) >= 20.0, end_db
+
+
+def test_blinks_removed(processed):
+    """Blink-locked average at Fp1 (peak |amplitude| 0-0.4 s after the truth's blink onsets,
+    baseline -0.2-0 s) in the cleaned data is < 20 % of the raw data's, in every recording.
+    """
+    ratios = {}
+    for rec in processed:
+        sfreq = rec["sfreq"]
+        before, times = _locked(rec["reference"][0], rec["blinks"], sfreq, -0.2, 0.6)
+        after, _ = _locked(rec["cleaned"][0], rec["blinks"], sfreq, -0.2, 0.6)
+        window = (times >= 0.0) & (times <= 0.4)
+        peak_before = np.abs(before.mean(axis=0)[window]).max()
+        peak_after = np.abs(after.mean(axis=0)[window]).max()
+        ratios[rec["key"].label] = round(float(peak_after / peak_before), 3)
+    print(f"blink at Fp1, cleaned/raw: {ratios}")
+    assert max(ratios.values()) < 0.2, ratios
+
+
+def _injected_p3(trials: pd.DataFrame, duration_s: float, sfreq_out: float) -> np.ndarray:
+    """The injected P3 at Pz (uV) as a time course, through the pipeline's band-pass and
+    resampling (a linear, intended change), so that it compares like with like.
+    """
+    import mne
+
+    from cogdata.simulate.eeg import DEFAULT_PARAMS
+
+    sfreq = 1000.0
+    times = np.arange(int(duration_s * sfreq)) / sfreq
+    sigma = DEFAULT_PARAMS.p3_fwhm_s / (2 * np.sqrt(2 * np.log(2)))
+    wave = np.zeros(times.size)
+    for onset, amp, lat in zip(
+        trials["onset_s"].astype(float),
+        trials["p3_amplitude_uv"].astype(float),
+        trials["p3_latency_s"].astype(float),
+        strict=True,
+    ):
+        near = np.abs(times - onset - lat) < 6 * sigma
+        wave[near] += amp * np.exp(-0.5 * ((times[near] - onset - lat) / sigma) ** 2)
+    raw = mne.io.RawArray(wave[None] * 1e-6, mne.create_info(["Pz"], sfreq, "eeg"), verbose=False)
+    filter_raw(raw)
+    resample_raw(raw, sfreq=sfreq_out)
+    return raw.get_data()[0] * 1e6
+
+
+def _overlaps_bad(mask: np.ndarray, onset: float, sfreq: float) -> bool:
+    start, stop = int(round((onset - 0.2) * sfreq)), int(round((onset + 0.8) * sfreq))
+    return bool(mask[max(start, 0) : stop].any())
+
+
+def test_p3_survives(processed):
+    """Grand-average P3 at Pz (mean 300-500 ms, baseline -200-0 ms) on the cleaned data is
+    within 25 % of the injected one.
+
+    Compared with the injected truth (trials.tsv: amplitude, latency, 150 ms FWHM Gaussians at
+    Pz), passed through the same band-pass and resampling, rather than with the raw data's
+    average: the raw average also holds ocular potentials that cleaning rightly removes, and
+    the injected truth is what the study wants to measure. Epochs overlapping ``BAD_ASR`` are
+    dropped, as epoching would. The raw data's ratio is reported alongside.
+    """
+    cleaned, raw_avg, injected = [], [], []
+    for rec in processed:
+        sfreq = rec["sfreq"]
+        onsets = rec["trials"]["onset_s"].astype(float).values
+        truth = _injected_p3(rec["trials"], rec["cleaned"].shape[1] / sfreq, sfreq)
+        after, times = _locked(rec["cleaned"][1], onsets, sfreq, -0.2, 0.8, rec["bad_mask"])
+        kept = [t for t in onsets if not _overlaps_bad(rec["bad_mask"], t, sfreq)]
+        before, _ = _locked(rec["reference"][1], kept, sfreq, -0.2, 0.8)
+        expected, _ = _locked(truth, kept, sfreq, -0.2, 0.8)
+        window = (times >= P3_WINDOW_S[0]) & (times <= P3_WINDOW_S[1])
+        cleaned += list(after[:, window].mean(axis=1))
+        raw_avg += list(before[:, window].mean(axis=1))
+        injected += list(expected[:, window].mean(axis=1))
+    ratio = np.mean(cleaned) / np.mean(injected)
+    standard_error = np.std(cleaned) / np.sqrt(len(cleaned)) / np.mean(injected)
+    raw_ratio = np.mean(raw_avg) / np.mean(injected)
+    print(f"P3 at Pz: cleaned/injected {ratio:.3f} (+-{standard_error:.3f} SE, "
+          f"{len(cleaned)} trials), raw/injected {raw_ratio:.3f}")  # fmt: skip
+    assert abs(ratio - 1.0) <= 0.25, (
+        f"cleaned/injected {ratio:.3f} (+-{standard_error:.3f} SE, {len(cleaned)} trials); "
+        f"raw/injected {raw_ratio:.3f}"
+    )
+
+
+def test_findings_are_json_and_complete(processed):
+    """Findings are JSON-serialisable and carry what the runner logs."""
+    import json
+
+    findings = processed[0]["findings"]
+    json.dumps(findings)
+    assert list(findings) == list(DEFAULTS)
+    for stage, found in findings.items():
+        assert found["seconds"] >= 0 and found["peak_mb"] > 0, stage
+    ica = findings["ica"]
+    assert ica["n_components"] <= ica["rank"]
+    for comp in ica["removed"]:
+        assert {"label", "probability", "brain_probability", "residual_variance"} <= set(comp)
+        assert comp["brain_probability"] < ica["brain_threshold"] or (
+            comp["residual_variance"] > ica["rv_threshold"]
+        )
+    assert "rejected_s" in findings["asr"] and "repaired_s" in findings["asr"]
+
+
+def test_defaults_are_toml_friendly():
+    """DEFAULTS holds only TOML types (no None, no tuples) and run_stages accepts it."""
+
+    def check(value, where):
+        assert value is not None, where
+        assert not isinstance(value, tuple), where
+        if isinstance(value, dict):
+            for k, v in value.items():
+                check(v, f"{where}.{k}")
+        elif isinstance(value, list):
+            for v in value:
+                check(v, where)
+
+    check(DEFAULTS, "DEFAULTS")
+    assert stages.merge_config(DEFAULTS) == DEFAULTS
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+@pytest.fixture()
+def short_raw(braking_root):
+    """20 s of one recording (a fresh copy for each test)."""
+    rec = Dataset(braking_root).recordings()[0]
+    return rec.eeg(preload=True).crop(0.0, 20.0)
+
+
+def _one_line(exc: pytest.ExceptionInfo) -> str:
+    message = str(exc.value)
+    assert "\n" not in message, message
+    return message
+
+
+STAGE_CALLS = [
+    ("filter", lambda r: filter_raw(r)),
+    ("resample", lambda r: resample_raw(r)),
+    ("line_noise", lambda r: remove_line_noise(r)),
+    ("bad_channels", lambda r: find_bad_channels(r)),
+    ("asr", lambda r: repair_bursts_asr(r)),
+    ("interpolate", lambda r: interpolate_and_reference(r)),
+    ("ica", lambda r: fit_ica(r)),
+    ("run_stages", lambda r: run_stages(r)),
+]
+
+
+@pytest.mark.parametrize(("name", "call"), STAGE_CALLS, ids=[n for n, _ in STAGE_CALLS])
+def test_too_short_is_refused(short_raw, name, call):
+    raw = short_raw.crop(0.0, 8.0)
+    with pytest.raises(ValueError, match=r"at least 10 s") as exc:
+        call(raw)
+    _one_line(exc)
+
+
+@pytest.mark.parametrize(("name", "call"), STAGE_CALLS, ids=[n for n, _ in STAGE_CALLS])
+def test_all_flat_is_refused(short_raw, name, call):
+    short_raw.apply_function(lambda x: np.zeros_like(x), picks="eeg")
+    with pytest.raises(ValueError, match=r"all 64 EEG channels are flat") as exc:
+        call(short_raw)
+    _one_line(exc)
+
+
+@pytest.mark.parametrize(
+    ("name", "call"),
+    [c for c in STAGE_CALLS if c[0] in ("bad_channels", "interpolate", "ica", "run_stages")],
+    ids=["bad_channels", "interpolate", "ica", "run_stages"],
+)
+def test_montage_without_positions_is_refused(short_raw, name, call):
+    short_raw.set_montage(None)
+    short_raw.info["bads"] = ["C3"]
+    with pytest.raises(ValueError, match=r"no montage position.*set_montage") as exc:
+        call(short_raw)
+    _one_line(exc)
+
+
+OUT_OF_RANGE = [
+    (lambda r: filter_raw(r, l_freq=-1.0), r"filter\.l_freq=-1\.0"),
+    (lambda r: filter_raw(r, h_freq=600.0), r"filter\.h_freq=600\.0"),
+    (lambda r: filter_raw(r, l_freq=40.0, h_freq=30.0), r"filter\.h_freq=30\.0"),
+    (lambda r: resample_raw(r, sfreq=0.0), r"resample\.sfreq=0\.0"),
+    (lambda r: resample_raw(r, sfreq=2000.0), r"resample\.sfreq=2000\.0"),
+    (lambda r: remove_line_noise(r, freqs=[700.0]), r"line_noise\.freqs=700\.0"),
+    (lambda r: remove_line_noise(r, harmonics=0), r"line_noise\.harmonics=0"),
+    (lambda r: remove_line_noise(r, method="cleanline"), r"line_noise\.method='cleanline'"),
+    (lambda r: remove_line_noise(r, p_value=1.5), r"line_noise\.p_value=1\.5"),
+    (lambda r: find_bad_channels(r, correlation=1.5), r"bad_channels\.correlation=1\.5"),
+    (lambda r: find_bad_channels(r, deviation_sd=-1.0), r"bad_channels\.deviation_sd=-1\.0"),
+    (lambda r: find_bad_channels(r, flatline_s=0.0), r"bad_channels\.flatline_s=0\.0"),
+    (lambda r: find_bad_channels(r, correlation_band_hz=[50, 10]), r"correlation_band_hz"),
+    (lambda r: repair_bursts_asr(r, cutoff=0.0), r"asr\.cutoff=0\.0"),
+    (lambda r: repair_bursts_asr(r, window_s=0.01), r"asr\.window_s=0\.01"),
+    (lambda r: repair_bursts_asr(r, method="bayes"), r"asr\.method='bayes'"),
+    (lambda r: fit_ica(r, n_components=1), r"ica\.n_components=1"),
+    (lambda r: fit_ica(r, decim=0), r"ica\.decim=0"),
+    (lambda r: fit_ica(r, method="amica"), r"ica\.method='amica'"),
+    (lambda r: run_stages(r, {"filter": {"nope": 1}}), r"unknown setting \[filter\] nope"),
+    (lambda r: run_stages(r, {"filtre": {}}), r"unknown section \[filtre\]"),
+    (lambda r: run_stages(r, {"asr": {"cutoff": -5.0}}), r"asr\.cutoff=-5\.0"),
+]
+
+
+@pytest.mark.parametrize(("call", "match"), OUT_OF_RANGE, ids=[m for _, m in OUT_OF_RANGE])
+def test_out_of_range_parameters_are_refused(short_raw, call, match):
+    with pytest.raises(ValueError, match=match) as exc:
+        call(short_raw)
+    _one_line(exc)
+
+
+def test_component_thresholds_out_of_range_are_refused(short_raw):
+    import mne
+
+    ica = mne.preprocessing.ICA(n_components=5)
+    with pytest.raises(ValueError, match=r"ica\.brain_threshold=2\.0") as exc:
+        label_components(short_raw, ica, brain_threshold=2.0)
+    _one_line(exc)
+    with pytest.raises(ValueError, match=r"ica\.rv_threshold=0\.0") as exc:
+        fit_component_dipoles(short_raw, ica, rv_threshold=0.0)
+    _one_line(exc)
+    with pytest.raises(ValueError, match=r"not fitted") as exc:
+        fit_component_dipoles(short_raw, ica)
+    _one_line(exc)
+
+
+# --------------------------------------------------------------------------- paired
+
+
+def _study_events(rng: np.random.Generator, duration_s: float):
+    """Brake trials every 5-6 s, blinks at ~17/min kept out of trial windows (as the gaze
+    model does), saccades about once a second: the inputs of :func:`simulate_eeg`.
+    """
+    onsets = np.arange(3.0, duration_s - 2.0, 5.5) + rng.uniform(0.0, 0.5, 1)
+    erp = pd.DataFrame(
+        {
+            "onset_s": onsets,
+            "p3_amplitude_uv": rng.uniform(5.0, 10.0, onsets.size),
+            "p3_latency_s": rng.uniform(0.33, 0.47, onsets.size),
+        }
+    )
+    blink_onsets, t = [], 0.5
+    while t < duration_s - 1.0:
+        if not np.any((t > onsets - 0.5) & (t < onsets + 0.6)):
+            blink_onsets.append(t)
+        t += 0.8 + rng.exponential(2.7)
+    blinks = pd.DataFrame(
+        {"onset_s": blink_onsets, "duration_s": rng.uniform(0.1, 0.3, len(blink_onsets))}
+    )
+    sacc = np.sort(rng.uniform(0.5, duration_s - 1.0, int(duration_s)))
+    gaze = rng.normal(0.0, 2.0, (sacc.size + 1, 2))
+    saccades = pd.DataFrame(
+        {
+            "onset_s": sacc,
+            "duration_s": rng.uniform(0.03, 0.06, sacc.size),
+            "dx_deg": np.diff(gaze[:, 0]),
+            "dy_deg": np.diff(gaze[:, 1]),
+        }
+    )
+    return erp, blinks, saccades
+
+
+def test_p3_survives_paired():
+    """The P3 the pipeline keeps, without background noise: one 240 s recording simulated
+    twice from the same generator state, with and without the P3 (every other component is
+    identical), both cleaned with the defaults; the grand-average difference at Pz
+    (300-500 ms) is within 25 % of the injected P3 passed through the same band-pass. (The
+    dataset-level test above carries the background's sampling noise, about 10 % SE.)
+    """
+    from cogdata.simulate.eeg import draw_subject, simulate_eeg
+
+    duration_s = 240.0
+    rng = np.random.default_rng(SEED + 7)
+    subject = draw_subject(rng)
+    erp, blinks, saccades = _study_events(rng, duration_s)
+    cleaned = []
+    for scale in (1.0, 0.0):
+        events = erp.assign(p3_amplitude_uv=erp["p3_amplitude_uv"] * scale)
+        result = simulate_eeg(
+            duration_s=duration_s,
+            erp_events=events,
+            blinks=blinks,
+            saccades=saccades,
+            rng=np.random.default_rng(SEED + 8),
+            subject=subject,
+        )
+        raw, _ = run_stages(result.to_raw())
+        cleaned.append(raw.get_data(picks="Pz")[0] * 1e6)
+    sfreq = DEFAULTS["resample"]["sfreq"]
+    onsets = erp["onset_s"].values
+    kept, times = _locked(cleaned[0] - cleaned[1], onsets, sfreq, -0.2, 0.8)
+    truth = _injected_p3(erp, duration_s, sfreq)
+    expected, _ = _locked(truth, onsets, sfreq, -0.2, 0.8)
+    window = (times >= P3_WINDOW_S[0]) & (times <= P3_WINDOW_S[1])
+    ratio = kept[:, window].mean() / expected[:, window].mean()
+    print(f"P3 kept at Pz (paired recording): {ratio:.3f} of the injected")
+    assert abs(ratio - 1.0) <= 0.25, f"P3 kept at Pz: {ratio:.3f} of the injected"
+
+
+# --------------------------------------------------------------------------- paired (slow)
+
+
+@pytest.mark.slow
+def test_p3_survives_paired_dataset(tmp_path_factory):
+    """As :func:`test_p3_survives_paired`, on whole simulated datasets (1 participant x 4
+    braking sessions x 240 s, simulated with and without the P3: about 2.5 minutes).
+    """
+    from cogdata.simulate import SimulationConfig, simulate_dataset
+
+    base = tmp_path_factory.mktemp("paired")
+    common = dict(n_subjects=1, seed=SEED + 1, duration_s=240.0, sessions="braking")
+    with_p3 = simulate_dataset(base / "with", SimulationConfig(**common), n_jobs=2)
+    without = simulate_dataset(
+        base / "without",
+        SimulationConfig(**common, p3_active_uv=0.0, p3_passive_uv=0.0, p3_trial_sd_uv=0.0),
+        n_jobs=2,
+    )
+    trials = _truth(with_p3, "trials")
+    kept, injected = [], []
+    for rec, twin in zip(Dataset(with_p3), Dataset(without), strict=True):
+        clean_with, _ = run_stages(rec.eeg(preload=True))
+        clean_without, _ = run_stages(twin.eeg(preload=True))
+        sfreq = clean_with.info["sfreq"]
+        difference = clean_with.get_data(picks="Pz")[0] - clean_without.get_data(picks="Pz")[0]
+        rows = _rows(trials, rec.key)
+        onsets = rows["onset_s"].astype(float).values
+        truth = _injected_p3(rows, difference.size / sfreq, sfreq)
+        after, times = _locked(difference * 1e6, onsets, sfreq, -0.2, 0.8)
+        expected, _ = _locked(truth, onsets, sfreq, -0.2, 0.8)
+        window = (times >= P3_WINDOW_S[0]) & (times <= P3_WINDOW_S[1])
+        kept += list(after[:, window].mean(axis=1))
+        injected += list(expected[:, window].mean(axis=1))
+    ratio = np.mean(kept) / np.mean(injected)
+    assert abs(ratio - 1.0) <= 0.25, f"P3 kept at Pz: {ratio:.3f} of the injected"
