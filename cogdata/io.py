@@ -151,13 +151,18 @@ def read_json(path: str | Path) -> dict:
     return obj
 
 
-def read_tsv(path: str | Path, *, required: tuple[str, ...] = ()) -> pd.DataFrame:
-    """Read a BIDS TSV (``n/a`` as missing); raise naming the file if a column is missing."""
+def read_tsv(
+    path: str | Path, *, required: tuple[str, ...] = (), dtype: dict | None = None
+) -> pd.DataFrame:
+    """Read a BIDS TSV (``n/a`` as missing); raise naming the file if a column is missing.
+
+    ``dtype`` fixes the type of some columns (e.g. ``{"subject": str}`` keeps "01" as text).
+    """
     path = Path(path)
     if not path.exists():
         raise DatasetError(path, "file not found: the dataset is incomplete, restore this file")
     try:
-        df = pd.read_csv(path, sep="\t", na_values=[NA], keep_default_na=False)
+        df = pd.read_csv(path, sep="\t", na_values=[NA], keep_default_na=False, dtype=dtype)
     except pd.errors.EmptyDataError:
         raise DatasetError(path, "is empty: it needs at least a header row") from None
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:

@@ -160,6 +160,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="ignore the cache")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_preprocess)
+    from analysis.cli import add_parsers as add_analysis_parsers
+
+    add_analysis_parsers(sub)
     return parser
 
 

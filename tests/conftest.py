@@ -41,3 +41,24 @@ def tiny_copy(tiny_root, tmp_path) -> Path:
     dst = tmp_path / "dataset"
     shutil.copytree(tiny_root, dst)
     return dst
+
+
+@pytest.fixture(scope="session")
+def cleaned_root(tmp_path_factory) -> Path:
+    """Three participants, the four braking sessions, 120 s each, cleaned with the shipped
+    pipeline defaults (``derivatives/cogpipe``, no reports): the ERP, label and export fixture.
+    About 1.5 minutes on two cores.
+    """
+    from analysis.config import load_config
+    from analysis.pipeline import preprocess_dataset
+    from cogdata.simulate import SimulationConfig, simulate_dataset
+
+    root = tmp_path_factory.mktemp("cleaned") / "dataset"
+    simulate_dataset(
+        root,
+        SimulationConfig(n_subjects=3, seed=11, duration_s=120.0, sessions="braking"),
+        n_jobs=2,
+    )
+    outcomes = preprocess_dataset(root, load_config(), n_jobs=2, report=False)
+    assert all(o.status == "done" for o in outcomes), [o.error for o in outcomes]
+    return root

@@ -1,0 +1,312 @@
+"""The ``erp``, ``labels`` and ``export`` subcommands of ``cogreward``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .epochs import DEFAULTS as EPOCH_DEFAULTS
+from .labels import DEFAULTS as LABEL_DEFAULTS
+from .labels import STUDY_RULE
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected numbers like 0.3,0.5") from None
+
+
+def _ints(text: str) -> list[int]:
+    try:
+        return [int(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected integers like -2,-1,0") from None
+
+
+def _names(text: str) -> list[str]:
+    return [v for v in text.replace(",", " ").split() if v]
+
+
+def _add_epoch_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("epochs and trial rejection")
+    g.add_argument(
+        "--source",
+        choices=("clean", "raw"),
+        default=EPOCH_DEFAULTS["source"],
+        help="cleaned recordings of `cogreward preprocess` (default) or the raw data, "
+        "band-passed only (a quick look, not the study's cleaning)",
+    )
+    g.add_argument(
+        "--event", default=EPOCH_DEFAULTS["event"], help="trial_type to epoch (default brake_onset)"
+    )
+    g.add_argument("--tmin", type=float, default=EPOCH_DEFAULTS["tmin"], help="epoch start (s)")
+    g.add_argument("--tmax", type=float, default=EPOCH_DEFAULTS["tmax"], help="epoch end (s)")
+    g.add_argument(
+        "--no-gaze-check",
+        action="store_true",
+        help="keep trials whatever the gaze (default: drop trials not looking at the lead vehicle)",
+    )
+    g.add_argument(
+        "--gaze-window",
+        type=_floats,
+        default=EPOCH_DEFAULTS["gaze_window_s"],
+        help="gaze window around onset, s (default -0.2,0.5)",
+    )
+    g.add_argument(
+        "--aoi-margin-px",
+        type=float,
+        default=EPOCH_DEFAULTS["aoi_margin_px"],
+        help="lead-vehicle AOI margin, display pixels (default 100)",
+    )
+    g.add_argument(
+        "--min-on-fraction",
+        type=float,
+        default=EPOCH_DEFAULTS["min_on_fraction"],
+        help="fraction of valid gaze samples that must be on the lead (default 0.5)",
+    )
+    g.add_argument("--subjects", nargs="+", default=None, help="only these subject labels")
+    g.add_argument(
+        "--task", default=None, help="only this task (default: every task with the event)"
+    )
+    g.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+
+def _epoch_params(args: argparse.Namespace) -> dict:
+    if len(args.gaze_window) != 2:
+        raise ValueError(f"--gaze-window {args.gaze_window}: give two numbers, start,stop (s)")
+    return {
+        **EPOCH_DEFAULTS,
+        "event": args.event, "tmin": args.tmin, "tmax": args.tmax, "source": args.source,
+        "baseline": [args.tmin, 0.0] if args.tmin < 0 else None,
+        "gaze_check": not args.no_gaze_check, "gaze_window_s": list(args.gaze_window),
+        "aoi_margin_px": args.aoi_margin_px, "min_on_fraction": args.min_on_fraction,
+    }  # fmt: skip
+
+
+def _cmd_labels(args: argparse.Namespace) -> int:
+    from .erp import out_dir, run_labels
+    from .labels import LabelError
+
+    rule = dict(STUDY_RULE) if args.study_rule else dict(LABEL_DEFAULTS)
+    for key, value in (("channels", args.channels), ("measure", args.measure),
+                       ("window_s", args.window), ("moving_average", args.moving_average),
+                       ("threshold_uv", args.threshold_uv)):  # fmt: skip
+        if value is not None:
+            rule[key] = value
+    if args.balance is not None:
+        rule["balance"] = args.balance
+    elif args.threshold_uv is not None:
+        rule["balance"] = False  # an explicit threshold means: use it
+    try:
+        summary = run_labels(
+            args.root,
+            epoch_params=_epoch_params(args),
+            rule=rule,
+            subjects=args.subjects,
+            task=args.task,
+            progress=not args.quiet,
+        )
+    except LabelError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    bal = summary["class_balance"]
+    n = summary["n_trials"]
+    print(
+        f"labelled {summary['n']} trials: {bal['high']} high / {bal['low']} low "
+        f"(threshold {summary['threshold_uv']:.3f} uV, {summary['threshold_source']}; "
+        f"{summary['rule']['measure']} of {','.join(summary['rule']['channels'])} "
+        f"{summary['rule']['window_s'][0]:g}-{summary['rule']['window_s'][1]:g} s)"
+    )
+    print(
+        f"trials: {n['total']} total, {n['kept']} kept, {n['dropped_gaze']} dropped (gaze), "
+        f"{n['dropped_artifact']} dropped (artifact), {n['dropped_edge']} dropped (edge)"
+    )
+    agree = summary.get("agreement_with_simulation")
+    if agree and agree.get("n"):
+        print(
+            f"agreement with the simulator's true class: {100 * agree['accuracy']:.1f} % "
+            f"of {agree['n']} trials"
+        )
+    print(f"wrote {out_dir(args.root) / 'labels.tsv'} and labels.json")
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from cogdata.export import FrameExport, export_frames
+
+    from .erp import labels_for_export, out_dir
+
+    labels_path = args.labels or out_dir(args.root) / "labels.tsv"
+    table = labels_for_export(Path(labels_path))
+    if table["label"].nunique() < 2:
+        print(
+            f"error: {labels_path}: every labelled trial is '{table['label'].iloc[0]}': "
+            "relabel with `cogreward labels --balance`",
+            file=sys.stderr,
+        )
+        return 1
+    out = export_frames(
+        args.root,
+        table,
+        args.out,
+        frame_offsets=args.offsets,
+        unlabelled_every_s=args.unlabelled_every_s,
+        overwrite=args.overwrite,
+        labels_path=labels_path,
+        progress=not args.quiet,
+    )
+    exp = FrameExport(out)
+    print(repr(exp))
+    print(f"class balance {json.dumps(exp.meta['class_balance'])}; wrote {out}")
+    return 0
+
+
+def _cmd_erp(args: argparse.Namespace) -> int:
+    from .erp import out_dir, run_erp
+
+    stats = run_erp(
+        args.root,
+        epoch_params=_epoch_params(args),
+        channels=args.channels,
+        condition_column=args.condition_column,
+        conditions=args.conditions,
+        n_permutations=args.n_permutations,
+        seed=args.seed,
+        n_jobs=args.n_jobs,
+        latency_window=args.latency_window,
+        subjects=args.subjects,
+        task=args.task,
+        spatial=not args.no_spatial,
+        progress=not args.quiet,
+    )
+    for line in stats.get("_summary_lines", []):
+        print(line)
+    print(f"wrote {out_dir(args.root)} (stats.json, trials.tsv, figures/)")
+    return 0
+
+
+def add_parsers(sub) -> None:
+    """Register ``erp``, ``labels`` and ``export`` on the ``cogreward`` subparsers."""
+    p = sub.add_parser(
+        "erp",
+        help="ERPs, cluster permutation tests, latency vs RT, figures (derivatives/erp)",
+        description="Epoch the cleaned recordings around brake onsets (gaze and artifact "
+        "checks), average per subject and condition, test active vs passive with cluster "
+        "permutation tests (per channel, spatio-temporal, and paired at the group level), "
+        "correlate P3 peak latency with reaction time, and write stats.json, trials.tsv, "
+        "figures and provenance under derivatives/erp/.",
+    )
+    p.add_argument("root", type=Path, help="dataset root")
+    p.add_argument(
+        "--channels", type=_names, default=["Cz", "Pz"], help="channels of interest (default Cz,Pz)"
+    )
+    p.add_argument(
+        "--condition-column",
+        default="control",
+        help="metadata column that holds the conditions (default control)",
+    )
+    p.add_argument(
+        "--conditions",
+        type=_names,
+        default=["active", "passive"],
+        help="the two conditions to compare (default active,passive)",
+    )
+    p.add_argument("--n-permutations", type=int, default=10000, help="permutations (10000)")
+    p.add_argument("--seed", type=int, default=0, help="permutation seed (default 0)")
+    p.add_argument("--n-jobs", type=int, default=1, help="parallel jobs for the permutations")
+    p.add_argument(
+        "--latency-window",
+        type=_floats,
+        default=[0.25, 0.6],
+        help="P3 peak window, s (default 0.25,0.6)",
+    )
+    p.add_argument(
+        "--no-spatial", action="store_true", help="skip the spatio-temporal test over all channels"
+    )
+    _add_epoch_options(p)
+    p.set_defaults(func=_cmd_erp)
+
+    p = sub.add_parser(
+        "labels",
+        help="label each kept trial high/low ERP (derivatives/erp/labels.tsv)",
+        description="The study's label rule with its parameters: a moving average of N "
+        "samples, a measure (peak-to-peak, mean or peak) of a channel or channel mean in a "
+        "window, and a threshold; --balance picks the threshold giving a 50/50 split. The "
+        "defaults are the measure that best recovers the simulator's classes (mean 300-500 ms "
+        "of a centro-parietal mean, balanced); --study-rule is the literal rule (Pz, "
+        "peak-to-peak, 1.7 uV). Always reports the threshold and the class balance.",
+    )
+    p.add_argument("root", type=Path, help="dataset root")
+    p.add_argument(
+        "--study-rule",
+        action="store_true",
+        help="start from the study's rule (Pz, ptp 250-600 ms, 1.7 uV, no balance)",
+    )
+    p.add_argument(
+        "--channels",
+        type=_names,
+        default=None,
+        help=f"channel or channels to average (default {','.join(LABEL_DEFAULTS['channels'])})",
+    )
+    p.add_argument(
+        "--measure",
+        choices=("ptp", "mean", "peak"),
+        default=None,
+        help="ERP measure (default mean)",
+    )
+    p.add_argument("--window", type=_floats, default=None, help="measure window, s (0.3,0.5)")
+    p.add_argument("--moving-average", type=int, default=None, help="samples (default 20)")
+    p.add_argument(
+        "--threshold-uv",
+        type=float,
+        default=None,
+        help="fixed threshold in uV (implies --no-balance unless --balance)",
+    )
+    p.add_argument(
+        "--balance",
+        dest="balance",
+        action="store_true",
+        default=None,
+        help="threshold = median of the measure: a 50/50 split (the default)",
+    )
+    p.add_argument(
+        "--no-balance", dest="balance", action="store_false", help="use --threshold-uv as given"
+    )
+    _add_epoch_options(p)
+    p.set_defaults(func=_cmd_labels)
+
+    p = sub.add_parser(
+        "export",
+        help="export labelled frame stacks for the reward model",
+        description="For every labelled trial (derivatives/erp/labels.tsv), the stack of "
+        "consecutive segmentation frames at onset, with its label; plus unlabelled stacks "
+        "sampled away from the brake onsets of the same recordings (kind=unlabelled). Writes "
+        "manifest.parquet, frames.npy (uint8 N x K x H x W, memory-mappable), export.json and "
+        "provenance.json into --out.",
+    )
+    p.add_argument("root", type=Path, help="dataset root")
+    p.add_argument("--out", type=Path, required=True, help="export folder to create")
+    p.add_argument(
+        "--labels",
+        type=Path,
+        default=None,
+        help="labels table (default ROOT/derivatives/erp/labels.tsv)",
+    )
+    p.add_argument(
+        "--offsets",
+        type=_ints,
+        default=[-2, -1, 0],
+        help="frames per stack relative to the frame at onset (default -2,-1,0)",
+    )
+    p.add_argument(
+        "--unlabelled-every-s",
+        type=float,
+        default=2.0,
+        help="one unlabelled stack every N s away from onsets; 0 = none (default 2)",
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_export)

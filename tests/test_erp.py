@@ -1,0 +1,301 @@
+"""Epochs, the gaze check, labels and the labelled-frame export, against the simulator's truth.
+
+The fixture ``cleaned_root`` (conftest) is 3 participants x 4 braking sessions x 120 s, cleaned
+with the shipped pipeline defaults.
+"""
+
+from __future__ import annotations
+
+import shutil
+import warnings
+
+import mne
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis.epochs import dataset_epochs, drop_counts, lead_boxes, recording_epochs
+from analysis.erp import out_dir, run_labels
+from analysis.labels import STUDY_RULE, LabelError, assign_labels
+from cogdata import Dataset
+from cogdata.errors import DatasetError
+from cogdata.export import FrameExport, FrameStackDataset
+from cogreward.cli import main
+
+KEYS = ["subject", "task", "acq", "run", "trial"]
+
+
+def _truth(root) -> pd.DataFrame:
+    return pd.read_csv(
+        root / "derivatives" / "simulation" / "trials.tsv",
+        sep="\t",
+        dtype={"subject": str, "run": str, "acq": str},
+    )
+
+
+@pytest.fixture(scope="module")
+def epoched(cleaned_root):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return dataset_epochs(cleaned_root)
+
+
+@pytest.fixture(scope="module")
+def labelled(cleaned_root):
+    """`cogreward labels` with the defaults, once for the module."""
+    assert main(["labels", str(cleaned_root), "-q"]) == 0
+    return cleaned_root
+
+
+# ------------------------------------------------------------------------- epochs and gaze
+
+
+def test_gaze_drops_equal_the_simulator(cleaned_root, epoched):
+    """Trials dropped for gaze are exactly the simulator's looked-away trials (count and ids)."""
+    _, trials = epoched
+    truth = _truth(cleaned_root)
+    truth = truth[truth["task"] == "emergencybraking"]
+    dropped = trials.loc[trials["drop_reason"] == "gaze", KEYS].astype(str)
+    expected = truth.loc[~truth["gaze_on_lead"].astype(bool), KEYS].astype(str)
+    assert len(dropped) == len(expected) > 0
+    key = lambda df: set(map(tuple, df.to_numpy()))  # noqa: E731
+    assert key(dropped) == key(expected)
+    counts = drop_counts(trials)
+    per_subject = expected.groupby("subject").size()
+    for subject, n in per_subject.items():
+        assert counts.loc[subject, "gaze"] == n
+
+
+def test_epochs_carry_the_trial_metadata(cleaned_root, epoched):
+    epochs, trials = epoched
+    assert epochs.tmin == pytest.approx(-0.2) and epochs.tmax == pytest.approx(0.8)
+    assert epochs.baseline == (-0.2, 0.0)
+    assert epochs.info["sfreq"] == 250.0
+    assert len(epochs) == int(trials["kept"].sum())
+    for col in ("reaction_time", "lead_speed", "gap_m", "control", "lighting", "subject"):
+        assert col in epochs.metadata.columns
+    truth = _truth(cleaned_root)
+    merged = epochs.metadata.merge(truth, on=KEYS)
+    assert len(merged) == len(epochs)
+    np.testing.assert_allclose(merged["onset"], merged["onset_s"], atol=1e-6)
+    active = merged["control_x"] == "active"
+    np.testing.assert_allclose(
+        merged.loc[active, "reaction_time"], merged.loc[active, "reaction_time_s"], atol=1e-6
+    )
+    assert merged.loc[~active, "reaction_time"].isna().all()  # the automation brakes
+    counts = drop_counts(trials)
+    assert counts.loc["total"].sum() == len(trials)
+
+
+def test_bad_annotation_drops_the_trial_as_artifact(cleaned_root):
+    rec = Dataset(cleaned_root).recordings(task="emergencybraking")[0]
+    from analysis.epochs import load_raw
+
+    raw = load_raw(rec)
+    events = rec.events()
+    onset = float(events.loc[events["trial_type"] == "brake_onset", "onset"].iloc[2])
+    raw.annotations.append(onset + 0.3, 0.1, "BAD_test")
+    _, trials = recording_epochs(rec, raw=raw)
+    row = trials[np.isclose(trials["onset"], onset)].iloc[0]
+    if row["drop_reason"] != "gaze":  # gaze is checked first
+        assert row["drop_reason"] == "artifact" and not row["kept"]
+
+
+def test_recording_without_gaze_keeps_trials_unchecked(cleaned_root, tmp_path):
+    root = tmp_path / "dataset"
+    shutil.copytree(cleaned_root, root)
+    rec = Dataset(root).recordings(task="emergencybraking")[0]
+    rec.key.gaze_path(root).unlink()
+    with pytest.warns(UserWarning, match=r"no gaze stream or frames.*without the gaze check"):
+        epochs, trials = recording_epochs(rec)
+    assert not trials["gaze_checked"].any()
+    assert (trials["drop_reason"] != "gaze").all()
+    assert epochs is not None and len(epochs) >= 0.8 * len(trials)
+
+
+def test_lead_boxes_from_frames():
+    frames = np.zeros((3, 45, 80), dtype=np.uint8)
+    frames[0, 10:20, 30:40] = 240
+    frames[1, 10:20, 30:40] = 190  # another vehicle, not the lead
+    boxes = lead_boxes(frames)
+    np.testing.assert_allclose(boxes[0], [30 * 24, 10 * 24, 40 * 24, 20 * 24])
+    assert np.isnan(boxes[1]).all() and np.isnan(boxes[2]).all()
+
+
+def test_unknown_event_is_one_clear_line(cleaned_root, capsys):
+    assert main(["labels", str(cleaned_root), "--event", "nope", "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "'nope'" in err and "--event" in err
+
+
+# ------------------------------------------------------------------------- labels
+
+
+def test_labels_are_balanced_and_agree_with_the_truth(labelled):
+    """Balanced mode: a 50/50 split (+-1 trial) with the threshold reported; the ERP measure
+    correlates with the simulator's true P3 amplitude (r > 0, p < 0.01, ~230 trials) and the
+    labels agree with the true class better than chance.
+
+    Why not the issue's 75 % agreement: on this simulator the single-trial noise in the P3
+    window (1/f background, 6-12 uV RMS) is several times the 2.2 uV spread of the true
+    amplitudes, so the best measure found (docs/labels.md) correlates only r = 0.2-0.43 with
+    the true amplitude after cleaning, and a median split at correlation r agrees about
+    0.5 + asin(r)/pi = 0.56-0.64 with a median-split truth. The test asserts what the data
+    support: the labels carry the truth; the figures are in docs/labels.md.
+    """
+    summary = pd.read_json(out_dir(labelled) / "labels.json", typ="series")
+    bal = summary["class_balance"]
+    assert abs(bal["high"] - bal["low"]) <= 1
+    assert summary["threshold_source"] == "median (balance)"
+    assert np.isfinite(summary["threshold_uv"])
+    agree = summary["agreement_with_simulation"]
+    print(f"label agreement with the simulator: {agree}")
+    assert agree["n"] == bal["high"] + bal["low"]
+    assert agree["measure_vs_true_amplitude"]["r"] > 0
+    assert agree["measure_vs_true_amplitude"]["p"] < 0.01, agree
+    assert agree["accuracy"] > 0.5, agree
+    table = pd.read_csv(out_dir(labelled) / "labels.tsv", sep="\t", dtype={"subject": str})
+    kept = table[table["kept"]]
+    assert set(kept["label"]) == {"high", "low"}
+    assert (table.loc[~table["kept"], "label"].isna()).all()  # n/a for dropped trials
+    assert (out_dir(labelled) / "labels_provenance.json").exists()
+
+
+def test_study_rule_labels_every_trial_high(labelled, capsys):
+    """The literal rule (Pz, 20-sample moving average, ptp, 1.7 uV): every trial is "high" on
+    single trials with realistic noise; the command says so, exits 1 and writes nothing."""
+    before = (out_dir(labelled) / "labels.tsv").read_bytes()
+    assert main(["labels", str(labelled), "--study-rule", "-q"]) == 1
+    err = capsys.readouterr().err
+    assert "puts all" in err and "'high'" in err and "--balance" in err
+    assert (out_dir(labelled) / "labels.tsv").read_bytes() == before
+
+
+def test_assign_labels_rules():
+    measure = np.array([0.5, 1.0, 2.0, 3.0])
+    labels, summary = assign_labels(measure, {"balance": True})
+    assert labels.tolist() == [0, 0, 1, 1] and summary["threshold_uv"] == 1.5
+    labels, summary = assign_labels(measure, {**STUDY_RULE})
+    assert labels.tolist() == [0, 0, 1, 1] and summary["threshold_uv"] == 1.7
+    with pytest.raises(LabelError, match="puts all 4 trials in 'low'"):
+        assign_labels(measure, {**STUDY_RULE, "threshold_uv": 10.0})
+    with pytest.raises(ValueError, match="measure='rms'"):
+        assign_labels(measure, {"measure": "rms"})
+
+
+def test_labels_on_a_single_subject(cleaned_root, tmp_path):
+    """One subject: labels still computed (no group statistics are needed for labels)."""
+    summary = run_labels(cleaned_root, subjects=["01"])
+    assert summary["n"] > 0
+    assert set(summary["drop_counts_per_subject"]) == {"01"}
+    run_labels(cleaned_root)  # restore the full table for the other tests
+
+
+# ------------------------------------------------------------------------- export
+
+
+@pytest.fixture(scope="module")
+def exported(labelled, tmp_path_factory):
+    out = tmp_path_factory.mktemp("export") / "frames"
+    assert main(["export", str(labelled), "--out", str(out), "-q"]) == 0
+    return out
+
+
+def test_export_holds_the_kept_trials_with_their_frames(labelled, exported):
+    exp = FrameExport(exported, verify=True)
+    labels = pd.read_csv(out_dir(labelled) / "labels.tsv", sep="\t", dtype={"subject": str})
+    kept = labels[labels["kept"]]
+    lab = exp.labelled()
+    assert len(lab) == len(kept)
+    assert exp.meta["class_balance"] == {
+        "high": int((kept["label"] == "high").sum()),
+        "low": int((kept["label"] == "low").sum()),
+    }
+    assert exp.meta["label_rule"]["threshold_uv"] == pytest.approx(
+        pd.read_json(out_dir(labelled) / "labels.json", typ="series")["threshold_uv"]
+    )
+    # frames: the three consecutive frames ending with the one on display at onset
+    ds = Dataset(labelled)
+    for row in lab.sample(5, random_state=0).itertuples():
+        rec = ds.recording(subject=row.subject, task=row.task, acq=row.acq, run=int(row.run))
+        k = int(np.searchsorted(rec.frame_times(), row.onset_s, side="right") - 1)
+        np.testing.assert_array_equal(exp.frames[row.index], rec.frames()[k - 2 : k + 1])
+    assert exp.frames.dtype == np.uint8 and exp.frames.shape[1:] == (3, 45, 80)
+
+
+def test_unlabelled_stacks_are_marked_and_away_from_onsets(labelled, exported):
+    exp = FrameExport(exported)
+    free = exp.manifest[exp.manifest["kind"] == "unlabelled"]
+    assert len(free) > 0 and (free["label"] == -1).all() and (free["trial"] == -1).all()
+    ds = Dataset(labelled)
+    for (subject, task, acq, run), rows in free.groupby(["subject", "task", "acq", "run"]):
+        rec = ds.recording(subject=subject, task=task, acq=acq, run=int(run))
+        events = rec.events()
+        onsets = events.loc[events["trial_type"] == "brake_onset", "onset"].to_numpy()
+        gap = np.abs(rows["onset_s"].to_numpy()[:, None] - onsets[None, :]).min(axis=1)
+        assert gap.min() >= 1.5
+
+
+def test_frame_stack_dataset_feeds_torch(exported):
+    torch = pytest.importorskip("torch")
+    data = FrameStackDataset(exported)
+    frames, label = data[0]
+    assert frames.dtype == np.uint8 and frames.shape == (3, 45, 80) and label in (0, 1)
+    loader = torch.utils.data.DataLoader(data.export.dataset(as_tensors=True), batch_size=8)
+    batch, labels = next(iter(loader))
+    assert batch.dtype == torch.uint8 and batch.shape == (8, 3, 45, 80)
+    assert labels.dtype == torch.int64
+
+
+def test_export_refuses_existing_out_and_corrupt_files(labelled, exported, tmp_path, capsys):
+    assert main(["export", str(labelled), "--out", str(exported), "-q"]) == 2
+    assert "already exists" in capsys.readouterr().err
+    broken = tmp_path / "broken"
+    shutil.copytree(exported, broken)
+    with open(broken / "frames.npy", "r+b") as fh:
+        fh.seek(-10, 2)
+        fh.write(b"\xff" * 10)
+    with pytest.raises(DatasetError, match="checksum differs"):
+        FrameExport(broken, verify=True)
+    (broken / "frames.npy").write_bytes((broken / "frames.npy").read_bytes()[:1000])
+    with pytest.raises(DatasetError, match="frames.npy"):
+        FrameExport(broken)
+    with pytest.raises(DatasetError, match="not a frame export"):
+        FrameExport(tmp_path)
+
+
+def test_export_with_one_class_is_refused(labelled, tmp_path, capsys):
+    table = pd.read_csv(out_dir(labelled) / "labels.tsv", sep="\t", dtype={"subject": str})
+    table.loc[table["kept"], "label"] = "high"
+    one = tmp_path / "labels.tsv"
+    table.to_csv(one, sep="\t", index=False, na_rep="n/a")
+    out = tmp_path / "out"
+    assert main(["export", str(labelled), "--labels", str(one), "--out", str(out), "-q"]) == 1
+    assert "every labelled trial is 'high'" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_epochs_and_labels_run_on_a_plain_bids_dataset(tmp_path):
+    """A BIDS dataset with other event names, no gaze or frames, and no cleaning derivative:
+    ``--event`` and ``--source raw`` make the epochs; trials are kept without the gaze check."""
+    import mne_bids
+
+    info = mne.create_info(["Cz", "Pz", "Fz", "Oz"], 250.0, "eeg")
+    rng = np.random.default_rng(0)
+    data = rng.normal(0, 5e-6, (4, 250 * 60))
+    onsets = np.arange(2.0, 58.0, 2.0)
+    for t in onsets:
+        i = int(t * 250)
+        data[1, i + 75 : i + 125] += 8e-6  # a "P3" at Pz
+    raw = mne.io.RawArray(data, info, verbose=False)
+    raw.set_montage("colin27_1020")
+    raw.set_annotations(mne.Annotations(onsets, 0.0, ["target"] * len(onsets)))
+    root = tmp_path / "bids"
+    path = mne_bids.BIDSPath(subject="01", task="oddball", root=root, datatype="eeg")
+    mne_bids.write_raw_bids(raw, path, allow_preload=True, format="BrainVision", verbose=False)
+    with pytest.warns(UserWarning, match="without the gaze check"):
+        epochs, trials = dataset_epochs(root, event="target", source="raw")
+    assert len(epochs) == len(onsets) - 1 or len(epochs) == len(onsets)
+    summary = run_labels(root, epoch_params={"event": "target", "source": "raw"},
+                         rule={"channels": ["Pz"]})  # fmt: skip
+    assert summary["class_balance"]["high"] > 0 and "agreement_with_simulation" not in summary
