@@ -1,0 +1,371 @@
+"""The ERP figures of the study, as :class:`matplotlib.figure.Figure` objects.
+
+* :func:`plot_erp`: grand-average ERP at one channel, one line per condition (mean of the
+  per-subject averages, with a +-1 SEM band over subjects when there are several), the
+  significant clusters of a :func:`~analysis.erp_stats.cluster_test` shaded grey;
+* :func:`plot_subject_erps`: every subject's average per condition at a few channels;
+* :func:`plot_topomaps`: scalp maps at each condition's P3 peak;
+* :func:`plot_latency_rt`: single-trial P3 latency vs reaction time with the least-squares line;
+* :func:`plot_drop_reasons`: kept and dropped trials by reason;
+* :func:`erp_figures` makes them all from epochs and the ``stats.json`` dict;
+  :func:`save_figures` writes PNGs atomically.
+
+Every axis has its unit, every legend its n. Matplotlib is imported here only (the ``analysis``
+extra), with the non-interactive figure API (no pyplot state, no display needed).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import mne
+import numpy as np
+from matplotlib.figure import Figure
+
+from .erp_stats import P3_WINDOW_S, evoked_by, grand_average_by
+
+#: Line colours of the conditions, in order (colour-blind-safe Okabe-Ito).
+COLORS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9")
+
+
+def _figure(width: float = 7.0, height: float = 4.0) -> Figure:
+    return Figure(figsize=(width, height), dpi=120, layout="constrained")
+
+
+def _significant_windows(clusters: Sequence[Mapping], channel: str) -> list[tuple[float, float]]:
+    """Time windows (s) of significant clusters at ``channel`` or spanning space with it."""
+    out = []
+    for c in clusters or ():
+        if not c.get("significant", c.get("p", 1.0) < 0.05):
+            continue
+        where = c.get("channel_or_space")
+        if where == channel or (where == "space" and channel in c.get("channels", ())):
+            out.append((float(c["tmin_s"]), float(c["tmax_s"])))
+    return out
+
+
+def plot_erp(
+    epochs: mne.BaseEpochs,
+    *,
+    channel: str = "Cz",
+    condition_column: str = "control",
+    conditions: Sequence[str] | None = ("active", "passive"),
+    subject_column: str | None = "subject",
+    clusters: Sequence[Mapping] | None = None,
+    title: str | None = None,
+) -> Figure:
+    """Grand-average ERP at ``channel``, one line per condition, significant clusters in grey.
+
+    Parameters
+    ----------
+    epochs : mne.Epochs
+        Epochs (V) with ``metadata[condition_column]`` and ``metadata[subject_column]``.
+    channel : str
+        Channel plotted.
+    condition_column : str
+        Metadata column of the conditions.
+    conditions : sequence of str | None
+        Levels plotted, in order; None for all levels present.
+    subject_column : str | None
+        Participant column; the grand average is the mean of subject averages, the band
+        +-1 SEM over subjects.
+    clusters : sequence of dict | None
+        ``stats["cluster_test"]["clusters"]``: significant clusters at ``channel`` (or
+        spatio-temporal clusters containing it) are shaded grey.
+    title : str | None
+        Axes title; None for a default naming the channel.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig = _figure()
+    ax = fig.add_subplot()
+    per_subject = evoked_by(
+        epochs, condition_column, levels=conditions, subject_column=subject_column
+    )
+    grand = grand_average_by(
+        epochs, condition_column, levels=conditions, subject_column=subject_column
+    )
+    windows = _significant_windows(clusters, channel)
+    for i, (t0, t1) in enumerate(windows):
+        ax.axvspan(t0, t1, color="0.85", zorder=0, label="significant cluster" if i == 0 else None)
+    for i, (level, evoked) in enumerate(grand.items()):
+        color = COLORS[i % len(COLORS)]
+        times = evoked.times
+        y = evoked.copy().pick([channel]).data[0] * 1e6
+        ax.plot(times, y, color=color, lw=2, label=evoked.comment)
+        subjects = per_subject[level]
+        if len(subjects) > 1:
+            stack = np.array([e.copy().pick([channel]).data[0] * 1e6 for e in subjects.values()])
+            sem = stack.std(axis=0, ddof=1) / np.sqrt(len(stack))
+            ax.fill_between(times, y - sem, y + sem, color=color, alpha=0.2, lw=0)
+    ax.axvline(0, color="k", lw=0.8)
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set_xlabel("Time after onset (s)")
+    ax.set_ylabel(f"Amplitude at {channel} (µV)")
+    ax.set_xlim(epochs.times[0], epochs.times[-1])
+    ax.set_title(title or f"Grand-average ERP at {channel}")
+    ax.legend(loc="upper left", fontsize=8, frameon=False)
+    return fig
+
+
+def plot_subject_erps(
+    epochs: mne.BaseEpochs,
+    *,
+    channels: Sequence[str] = ("Cz", "Pz"),
+    condition_column: str = "control",
+    conditions: Sequence[str] | None = ("active", "passive"),
+    subject_column: str = "subject",
+) -> Figure:
+    """Each subject's average ERP per condition, one panel per subject and channel."""
+    per_subject = evoked_by(
+        epochs, condition_column, levels=conditions, subject_column=subject_column
+    )
+    subjects = sorted({s for d in per_subject.values() for s in d})
+    fig = _figure(3.2 * len(channels), 1.8 * len(subjects) + 0.6)
+    axes = fig.subplots(len(subjects), len(channels), squeeze=False, sharex=True, sharey=True)
+    for r, subject in enumerate(subjects):
+        for c, ch in enumerate(channels):
+            ax = axes[r, c]
+            for i, (level, by_subject) in enumerate(per_subject.items()):
+                if subject not in by_subject:
+                    continue
+                ev = by_subject[subject]
+                ax.plot(ev.times, ev.copy().pick([ch]).data[0] * 1e6,
+                        color=COLORS[i % len(COLORS)], lw=1.2,
+                        label=f"{level} (n = {ev.nave})")  # fmt: skip
+            ax.axvline(0, color="k", lw=0.6)
+            ax.axhline(0, color="k", lw=0.6)
+            ax.set_title(f"sub-{subject}, {ch}", fontsize=9)
+            ax.legend(fontsize=7, frameon=False, loc="upper left")
+            if c == 0:
+                ax.set_ylabel("µV")
+            if r == len(subjects) - 1:
+                ax.set_xlabel("Time (s)")
+    return fig
+
+
+def plot_topomaps(
+    epochs: mne.BaseEpochs,
+    *,
+    condition_column: str = "control",
+    conditions: Sequence[str] | None = ("active", "passive"),
+    subject_column: str | None = "subject",
+    channel: str = "Pz",
+    window: tuple[float, float] = P3_WINDOW_S,
+    times: Mapping[str, float] | None = None,
+) -> Figure:
+    """Scalp maps of the grand average at each condition's P3 peak, on one colour scale.
+
+    Parameters
+    ----------
+    channel : str
+        Channel whose largest value in ``window`` (s) defines each condition's peak time.
+    times : mapping | None
+        ``{condition: time (s)}`` to override the peak times.
+
+    The other parameters are those of :func:`plot_erp`.
+    """
+    grand = grand_average_by(
+        epochs, condition_column, levels=conditions, subject_column=subject_column
+    )
+    fig = _figure(3.0 * len(grand) + 0.8, 3.4)
+    axes = fig.subplots(1, len(grand) + 1, width_ratios=[1] * len(grand) + [0.08], squeeze=False)[0]
+    peak_times = {}
+    for level, ev in grand.items():
+        if times and level in times:
+            peak_times[level] = float(times[level])
+        else:
+            seg = ev.copy().pick([channel]).crop(*window)
+            peak_times[level] = float(seg.times[int(np.argmax(seg.data[0]))])
+    maps = {
+        lv: ev.copy().pick("eeg").crop(peak_times[lv], peak_times[lv], include_tmax=True)
+        for lv, ev in grand.items()
+    }
+    vmax = max(float(np.abs(m.data[:, 0]).max()) for m in maps.values()) * 1e6
+    im = None
+    for ax, (level, m) in zip(axes[:-1], maps.items(), strict=True):
+        im, _ = mne.viz.plot_topomap(
+            m.data[:, 0] * 1e6, m.info, axes=ax, show=False, vlim=(-vmax, vmax), cmap="RdBu_r",
+            contours=6,
+        )  # fmt: skip
+        ax.set_title(f"{grand[level].comment}\nP3 peak at {peak_times[level] * 1e3:.0f} ms "
+                     f"({channel})", fontsize=8)  # fmt: skip
+    if im is not None:
+        cbar = fig.colorbar(im, cax=axes[-1])
+        cbar.set_label("µV")
+    return fig
+
+
+def plot_latency_rt(
+    reaction_time: np.ndarray,
+    latency: np.ndarray,
+    *,
+    result: Mapping | None = None,
+    subject: Sequence[str] | None = None,
+    title: str = "Single-trial P3 latency vs reaction time",
+    latency_label: str = "P3 latency (ms)",
+) -> Figure:
+    """Scatter of single-trial P3 latency (ms) against reaction time (ms), with the fit line.
+
+    Parameters
+    ----------
+    reaction_time, latency : numpy.ndarray
+        One value per trial (s); trials with a NaN in either are left out.
+    result : mapping | None
+        ``stats["latency_rt"]`` (``r``, ``p``, ``p_perm``, ``n``) for the legend; None
+        computes r and n from the points.
+    subject : sequence of str | None
+        Participant of each trial, to colour the points by subject.
+    title, latency_label : str
+        Axes title and y label (say how the latency was measured).
+    """
+    rt = np.asarray(reaction_time, float)
+    lat = np.asarray(latency, float)
+    ok = np.isfinite(rt) & np.isfinite(lat)
+    fig = _figure(5.0, 4.2)
+    ax = fig.add_subplot()
+    if subject is not None:
+        subject = np.asarray(subject, str)
+        for i, s in enumerate(sorted(set(subject[ok]))):
+            sel = ok & (subject == s)
+            color = COLORS[i % len(COLORS)]
+            label = f"sub-{s} (n = {sel.sum()})"
+            ax.scatter(rt[sel] * 1e3, lat[sel] * 1e3, s=14, alpha=0.7, color=color, label=label)
+    else:
+        ax.scatter(rt[ok] * 1e3, lat[ok] * 1e3, s=14, alpha=0.7, color=COLORS[0],
+                   label=f"trials (n = {ok.sum()})")  # fmt: skip
+    if ok.sum() >= 2 and np.ptp(rt[ok]) > 0:
+        slope, intercept = np.polyfit(rt[ok], lat[ok], 1)
+        xs = np.linspace(rt[ok].min(), rt[ok].max(), 2)
+        r = result.get("r") if result else float(np.corrcoef(rt[ok], lat[ok])[0, 1])
+        label = f"least squares, r = {r:.2f}" if r is not None else "least squares"
+        if result and result.get("p") is not None:
+            label += f", p = {result['p']:.2g}"
+        if result and result.get("p_perm") is not None:
+            label += f" (perm. p = {result['p_perm']:.2g})"
+        label += f", n = {result.get('n', ok.sum()) if result else ok.sum()}"
+        ax.plot(xs * 1e3, (intercept + slope * xs) * 1e3, color="k", lw=1.5, label=label)
+    ax.set_xlabel("Reaction time (ms)")
+    ax.set_ylabel(latency_label)
+    ax.set_title(title)
+    ax.legend(fontsize=7, frameon=False, loc="upper left")
+    return fig
+
+
+def plot_drop_reasons(n_trials: Mapping) -> Figure:
+    """Bar chart of kept trials and trials dropped per reason (``stats["n_trials"]``)."""
+    labels, counts = [], []
+    for key, label in (("kept", "kept"), ("dropped_gaze", "dropped: gaze off the lead car"),
+                       ("dropped_artifact", "dropped: artifact")):  # fmt: skip
+        if key in n_trials:
+            labels.append(label)
+            counts.append(int(n_trials[key]))
+    for key, value in n_trials.items():
+        if (
+            key.startswith("dropped_")
+            and key not in ("dropped_gaze", "dropped_artifact")
+            and isinstance(value, int | np.integer)
+            and value > 0
+        ):
+            labels.append(f"dropped: {key.removeprefix('dropped_').replace('_', ' ')}")
+            counts.append(int(value))
+    total = sum(counts)
+    fig = _figure(6.0, 0.5 * len(labels) + 1.4)
+    ax = fig.add_subplot()
+    y = np.arange(len(labels))
+    bars = ax.barh(y, counts, color=[COLORS[2]] + [COLORS[1]] * (len(labels) - 1))
+    for bar, n in zip(bars, counts, strict=True):
+        share = f" ({100 * n / total:.0f} %)" if total else ""
+        ax.text(bar.get_width(), bar.get_y() + bar.get_height() / 2, f" {n}{share}",
+                va="center", fontsize=8)  # fmt: skip
+    ax.set_yticks(y, labels)
+    ax.invert_yaxis()
+    ax.set_xlabel("Number of trials")
+    ax.set_xlim(0, max(counts + [1]) * 1.25)
+    ax.set_title(f"Trials kept and dropped (n = {total} onsets)", fontsize=10)
+    return fig
+
+
+def erp_figures(
+    epochs: mne.BaseEpochs,
+    stats: Mapping,
+    trials=None,
+    *,
+    condition_column: str = "control",
+    conditions: Sequence[str] = ("active", "passive"),
+    channels: Sequence[str] = ("Cz", "Pz"),
+    subject_column: str = "subject",
+    rt_column: str = "reaction_time",
+    extra_columns: Sequence[str] = ("lighting",),
+) -> dict[str, Figure]:
+    """All figures of the ERP analysis from epochs, ``stats`` and the trial table.
+
+    Parameters
+    ----------
+    stats : mapping
+        The dict of :func:`~analysis.erp_stats.erp_statistics`.
+    trials : pandas.DataFrame | None
+        Its trial table (``p3_latency_s``, ``rt_column``, ``subject_column``); None skips
+        the latency figure.
+
+    Returns
+    -------
+    dict
+        ``{name: Figure}``: ``erp_<channel>`` per channel of interest (the study's figure is
+        ``erp_Cz``), ``erp_<column>_<channel>`` for each extra column present (e.g. day vs
+        night), ``erp_subjects``, ``topomaps``, ``latency_rt`` and ``drop_reasons``.
+    """
+    clusters = stats.get("cluster_test", {}).get("clusters", [])
+    figs = {}
+    for ch in channels:
+        figs[f"erp_{ch}"] = plot_erp(
+            epochs, channel=ch, condition_column=condition_column, conditions=conditions,
+            subject_column=subject_column, clusters=clusters,
+            title=f"Grand-average ERP at {ch}: {' vs '.join(conditions)}",
+        )  # fmt: skip
+    md = epochs.metadata
+    for column in extra_columns:
+        if md is None or column not in md.columns:
+            continue
+        for ch in channels:
+            figs[f"erp_{column}_{ch}"] = plot_erp(
+                epochs, channel=ch, condition_column=column, conditions=None,
+                subject_column=subject_column, title=f"Grand-average ERP at {ch} by {column}",
+            )  # fmt: skip
+    figs["erp_subjects"] = plot_subject_erps(
+        epochs, channels=channels, condition_column=condition_column, conditions=conditions,
+        subject_column=subject_column,
+    )  # fmt: skip
+    figs["topomaps"] = plot_topomaps(
+        epochs, condition_column=condition_column, conditions=conditions,
+        subject_column=subject_column, channel=channels[-1],
+    )  # fmt: skip
+    if trials is not None and "p3_latency_s" in trials:
+        lat = stats.get("latency_rt", {})
+        how = {"fractional_area": "50 % area", "woody": "Woody", "peak": "peak"}
+        method = how.get(lat.get("method"), lat.get("method", ""))
+        label = f"P3 latency, {method} (ms)" if method else "P3 latency (ms)"
+        figs["latency_rt"] = plot_latency_rt(
+            trials[rt_column].to_numpy(float), trials["p3_latency_s"].to_numpy(float),
+            result=lat, subject=trials[subject_column].astype(str), latency_label=label,
+        )  # fmt: skip
+    if "n_trials" in stats:
+        figs["drop_reasons"] = plot_drop_reasons(stats["n_trials"])
+    return figs
+
+
+def save_figures(figures: Mapping[str, Figure], out_dir: str | Path, *, dpi: int = 150) -> dict:
+    """Write each figure as ``<out_dir>/<name>.png``, atomically; return ``{name: path}``."""
+    from cogdata.io import atomic_path
+
+    out_dir = Path(out_dir)
+    paths = {}
+    for name, fig in figures.items():
+        path = out_dir / f"{name}.png"
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=dpi)
+        paths[name] = path
+    return paths
