@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from cogdata.errors import DatasetError
+from rewardmodel import cli as reward_cli
 
 logger = logging.getLogger("cogreward")
 
@@ -163,6 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
     from analysis.cli import add_parsers as add_analysis_parsers
 
     add_analysis_parsers(sub)
+    reward_cli.add_parser(sub)
     return parser
 
 
