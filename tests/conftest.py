@@ -46,8 +46,8 @@ def tiny_copy(tiny_root, tmp_path) -> Path:
 @pytest.fixture(scope="session")
 def cleaned_root(tmp_path_factory) -> Path:
     """Three participants, the four braking sessions, 120 s each, cleaned with the shipped
-    pipeline defaults (``derivatives/cogpipe``, no reports): the ERP, label and export fixture.
-    About 1.5 minutes on two cores.
+    pipeline defaults (``derivatives/cogpipe``, no reports): the ERP, label and export fixture
+    (~230 kept trials). About 2 minutes on two cores.
     """
     from analysis.config import load_config
     from analysis.pipeline import preprocess_dataset

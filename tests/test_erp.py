@@ -299,3 +299,151 @@ def test_epochs_and_labels_run_on_a_plain_bids_dataset(tmp_path):
     summary = run_labels(root, epoch_params={"event": "target", "source": "raw"},
                          rule={"channels": ["Pz"]})  # fmt: skip
     assert summary["class_balance"]["high"] > 0 and "agreement_with_simulation" not in summary
+
+
+# ------------------------------------------------------------------------- cogreward erp
+
+
+@pytest.fixture(scope="module")
+def erp_done(cleaned_root):
+    """`cogreward erp` on the cleaned fixture. 1,000 permutations (p resolution 0.001, enough
+    for p < 0.05; the 10,000 of the study cost ~10x more and are benchmarked in bench/)."""
+    args = ["erp", str(cleaned_root), "--n-permutations", "1000", "--n-jobs", "2", "-q"]
+    assert main(args) == 0
+    return cleaned_root
+
+
+def _stats(root) -> dict:
+    import json
+
+    return json.loads((out_dir(root) / "stats.json").read_text())
+
+
+def test_erp_cluster_truth(erp_done):
+    """Active vs passive on the small fixture: no significant cluster starts before 150 ms, and
+    the strongest cluster at Pz is active > passive and overlaps 300-500 ms.
+
+    Significance (p < 0.05) is asserted in the slow test below, on a dataset sized for it: the
+    active-passive difference of the 300-500 ms mean at Pz is ~1.9 uV in the injected truth
+    (less in the average, which the active trials' RT-locked latency jitter smears) against a
+    single-trial SD of ~7 uV, so ~115 trials per condition give a power of only ~50 %.
+    """
+    clusters = _stats(erp_done)["cluster_test"]["clusters"]
+    significant = [c for c in clusters if c["p"] < 0.05]
+    print("significant clusters:", significant)
+    assert not [c for c in significant if c["tmin_s"] < 0.15]
+    at_pz = [c for c in clusters if c["channel_or_space"] == "Pz"]
+    strongest = max(at_pz, key=lambda c: abs(c["t_sum"]))
+    print("strongest cluster at Pz:", strongest)
+    assert strongest["sign"] == "positive"
+    assert strongest["tmin_s"] <= 0.5 and strongest["tmax_s"] >= 0.3
+
+
+@pytest.mark.slow
+def test_erp_cluster_is_significant_with_enough_trials(tmp_path_factory):
+    """The issue's truth on a dataset with the power for it: 12 participants x 4 braking
+    sessions x 120 s (~450 kept trials per condition), cleaned with the defaults; a cluster
+    with p < 0.05 overlapping 300-500 ms at Pz, and none before 150 ms; the latency-RT
+    correlation positive with p < 0.01. About 6 minutes."""
+    from analysis.config import load_config
+    from analysis.pipeline import preprocess_dataset
+    from cogdata.simulate import SimulationConfig, simulate_dataset
+
+    root = tmp_path_factory.mktemp("powered") / "dataset"
+    simulate_dataset(
+        root, SimulationConfig(n_subjects=12, seed=21, duration_s=120.0, sessions="braking"),
+        n_jobs=2,
+    )  # fmt: skip
+    outcomes = preprocess_dataset(root, load_config(), n_jobs=2, report=False)
+    assert all(o.status == "done" for o in outcomes)
+    args = ["erp", str(root), "--n-permutations", "1000", "--n-jobs", "2", "--no-spatial", "-q"]
+    assert main(args) == 0
+    clusters = _stats(root)["cluster_test"]["clusters"]
+    significant = [c for c in clusters if c["p"] < 0.05]
+    print("significant clusters:", significant)
+    assert any(
+        c["channel_or_space"] == "Pz" and c["tmin_s"] <= 0.5 and c["tmax_s"] >= 0.3
+        for c in significant
+    )
+    assert not [c for c in significant if c["tmin_s"] < 0.15]
+    lat = _stats(root)["latency_rt"]
+    print(f"latency-RT on the powered dataset: r {lat['r']:.3f}, p {lat['p']:.2g}, n {lat['n']}")
+    assert lat["r"] > 0 and lat["p"] < 0.01
+
+
+def test_erp_latency_rt_truth(erp_done):
+    """Pooled single-trial P3 latency vs RT (active trials), through the cleaning pipeline:
+    positive, over exactly the kept active trials (significance: the slow test below, with
+    ~4x the trials; on this fixture r = 0.18, p = 0.06 at n = 115).
+
+    The issue asks for the measured r within 0.1 of r_true (the same trials' true latencies).
+    That is not met on this simulator (measured 0.47-0.72 against 0.79-0.93; an oracle filter
+    with the true topography and waveform reaches ~0.68, see analysis.erp_stats): the
+    single-trial latency error is of the order of the true latency spread. The gap is printed
+    and reported in the closing note rather than asserted with a made-up tolerance."""
+    from scipy.stats import pearsonr
+
+    stats = _stats(erp_done)
+    lat = stats["latency_rt"]
+    trials = pd.read_csv(
+        out_dir(erp_done) / "trials.tsv", sep="\t", dtype={"subject": str, "run": str}
+    )
+    truth = _truth(erp_done)
+    merged = trials[trials["kept"]].merge(truth, on=KEYS)
+    merged = merged[np.isfinite(merged["reaction_time"])]
+    r_true = pearsonr(merged["p3_latency_s_y"], merged["reaction_time"])[0]
+    print(f"latency-RT: measured r {lat['r']:.3f} (n {lat['n']}), true r {r_true:.3f}")
+    assert lat["n"] == len(merged)
+    assert lat["r"] > 0  # p < 0.01 is asserted on the powered dataset (slow test)
+
+
+def test_erp_outputs(erp_done, cleaned_root):
+    stats = _stats(erp_done)
+    assert stats["cluster_test"]["n_permutations"] == 1000
+    truth = _truth(cleaned_root)
+    n_away = int((~truth["gaze_on_lead"].astype(bool)).sum())
+    assert stats["n_trials"]["dropped_gaze"] == n_away
+    assert stats["n_trials"]["kept"] + n_away + stats["n_trials"]["dropped_artifact"] + stats[
+        "n_trials"
+    ]["dropped_edge"] == len(truth)
+    dest = out_dir(erp_done)
+    for name in ("erp_Cz", "erp_Pz", "topomaps", "latency_rt", "drop_reasons"):
+        assert (dest / "figures" / f"{name}.png").stat().st_size > 10_000, name
+    import json
+
+    prov = json.loads((dest / "provenance.json").read_text())
+    assert prov["seed"] == 0 and prov["parameters"]["n_permutations"] == 1000
+    assert all(len(i["sha256"]) == 64 for i in prov["inputs"])
+    trials = pd.read_csv(dest / "trials.tsv", sep="\t")
+    assert set(trials["drop_reason"].fillna("")) <= {"", "gaze", "artifact", "edge"}
+
+
+def test_erp_same_seed_same_stats(erp_done, tmp_path):
+    """Rerunning with the same seed gives the same stats.json (permutation p-values included)."""
+    before = (out_dir(erp_done) / "stats.json").read_bytes()
+    args = ["erp", str(erp_done), "--n-permutations", "1000", "--n-jobs", "1", "-q"]
+    assert main(args) == 0
+    assert (out_dir(erp_done) / "stats.json").read_bytes() == before
+
+
+def test_erp_single_subject(erp_done, capsys):
+    """One subject: no group-level test is possible; it says so and computes the rest."""
+    args = ["erp", str(erp_done), "--subjects", "01", "--n-permutations", "200",
+            "--no-spatial", "-q"]  # fmt: skip
+    assert main(args) == 0
+    stats = _stats(erp_done)
+    paired = stats["paired_cluster_test"]
+    assert paired.get("skipped") and "subject" in paired["skipped"]
+    assert stats["cluster_test"]["clusters"]
+    capsys.readouterr()  # (this test runs after every test that reads the full stats.json)
+
+
+def test_erp_bad_parameters_are_one_line(erp_done, capsys):
+    for args, needle in (
+        (["--channels", "Xx1"], "--channels"),
+        (["--conditions", "active,sleeping"], "--conditions"),
+        (["--condition-column", "mood"], "--condition-column"),
+    ):
+        assert main(["erp", str(erp_done), "-q", *args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and needle in err, err
