@@ -124,6 +124,8 @@ def _cmd_labels(args: argparse.Namespace) -> int:
         f"trials: {n['total']} total, {n['kept']} kept, {n['dropped_gaze']} dropped (gaze), "
         f"{n['dropped_artifact']} dropped (artifact), {n['dropped_edge']} dropped (edge)"
     )
+    for subject in summary.get("subjects_without_kept_trials", []):
+        print(f"warning: sub-{subject} has no kept trial: it has no labels", file=sys.stderr)
     agree = summary.get("agreement_with_simulation")
     if agree and agree.get("n"):
         print(

@@ -126,6 +126,7 @@ def run_labels(
         s: {k: int(v) for k, v in row.items()} for s, row in counts.drop(index="total").iterrows()
     }
     summary["epochs"] = params
+    summary["subjects_without_kept_trials"] = without_kept_trials(counts)
     truth = simulation_truth(root)
     if truth is not None:
         summary["agreement_with_simulation"] = lab.agreement(table, truth, list(TRIAL_KEYS))
@@ -245,6 +246,7 @@ def run_erp(
             for s, row in counts.drop(index="total").iterrows()
         },
     }
+    n_trials["subjects_without_kept_trials"] = without_kept_trials(counts)
     extra = [c for c in ("lighting",) if c in md.columns and c != condition_column]
     stats, table = erp_statistics(
         epochs, condition_column=condition_column, conditions=tuple(conditions),
@@ -289,9 +291,21 @@ def run_erp(
     return stats
 
 
+def without_kept_trials(counts: pd.DataFrame) -> list[str]:
+    """Subjects all of whose trials were dropped (a line in the summary names each)."""
+    per_subject = counts.drop(index="total")
+    return sorted(str(s) for s in per_subject.index[per_subject["kept"] == 0])
+
+
 def _summary_lines(stats: Mapping, dest: Path) -> list[str]:
     lines = []
     n = stats.get("n_trials", {})
+    for subject in n.get("subjects_without_kept_trials", []):
+        row = n.get("per_subject", {}).get(subject, {})
+        lines.append(
+            f"warning: sub-{subject} has no kept trial ({row.get('gaze', 0)} dropped for gaze, "
+            f"{row.get('artifact', 0)} for artifacts): left out of the statistics"
+        )
     lines.append(
         f"trials: {n.get('kept')} kept, {n.get('dropped_gaze')} dropped (gaze), "
         f"{n.get('dropped_artifact')} dropped (artifact), {n.get('dropped_edge', 0)} (edge)"

@@ -447,3 +447,29 @@ def test_erp_bad_parameters_are_one_line(erp_done, capsys):
         assert main(["erp", str(erp_done), "-q", *args]) == 2
         err = capsys.readouterr().err.strip()
         assert "\n" not in err and needle in err, err
+
+
+def test_subject_without_kept_trials_is_named():
+    """A subject whose trials were all dropped is named in one warning line, not an error."""
+    from pathlib import Path
+
+    from analysis.erp import _summary_lines, without_kept_trials
+
+    trials = pd.DataFrame(
+        {
+            "subject": ["01", "01", "02", "02"],
+            "kept": [True, False, False, False],
+            "drop_reason": ["", "gaze", "gaze", "artifact"],
+        }
+    )
+    counts = drop_counts(trials)
+    assert without_kept_trials(counts) == ["02"]
+    per_subject = {s: {k: int(v) for k, v in r.items()} for s, r in counts.iterrows()}
+    lines = _summary_lines(
+        {"n_trials": {"subjects_without_kept_trials": ["02"], "per_subject": per_subject}},
+        Path("."),
+    )
+    assert lines[0] == (
+        "warning: sub-02 has no kept trial (1 dropped for gaze, 1 for artifacts): left out of "
+        "the statistics"
+    )
