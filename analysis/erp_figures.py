@@ -227,16 +227,18 @@ def plot_latency_rt(
     ok = np.isfinite(rt) & np.isfinite(lat)
     fig = _figure(5.0, 4.2)
     ax = fig.add_subplot()
-    if subject is not None:
+    subjects = sorted(set(np.asarray(subject, str)[ok])) if subject is not None else []
+    if 1 < len(subjects) <= 6:  # beyond 6 a legend entry per subject hides the points
         subject = np.asarray(subject, str)
-        for i, s in enumerate(sorted(set(subject[ok]))):
+        for i, s in enumerate(subjects):
             sel = ok & (subject == s)
             color = COLORS[i % len(COLORS)]
             label = f"sub-{s} (n = {sel.sum()})"
             ax.scatter(rt[sel] * 1e3, lat[sel] * 1e3, s=14, alpha=0.7, color=color, label=label)
     else:
-        ax.scatter(rt[ok] * 1e3, lat[ok] * 1e3, s=14, alpha=0.7, color=COLORS[0],
-                   label=f"trials (n = {ok.sum()})")  # fmt: skip
+        who = f", {len(subjects)} subjects" if len(subjects) > 1 else ""
+        ax.scatter(rt[ok] * 1e3, lat[ok] * 1e3, s=14, alpha=0.5, color=COLORS[0],
+                   label=f"trials (n = {ok.sum()}{who})")  # fmt: skip
     if ok.sum() >= 2 and np.ptp(rt[ok]) > 0:
         slope, intercept = np.polyfit(rt[ok], lat[ok], 1)
         xs = np.linspace(rt[ok].min(), rt[ok].max(), 2)

@@ -344,7 +344,7 @@ def test_erp_cluster_is_significant_with_enough_trials(tmp_path_factory):
     """The issue's truth on a dataset with the power for it: 12 participants x 4 braking
     sessions x 120 s (~450 kept trials per condition), cleaned with the defaults; a cluster
     with p < 0.05 overlapping 300-500 ms at Pz, and none before 150 ms; the latency-RT
-    correlation positive with p < 0.01. About 6 minutes."""
+    correlation positive with p < 0.01. About 6-8 minutes on two cores."""
     from analysis.config import load_config
     from analysis.pipeline import preprocess_dataset
     from cogdata.simulate import SimulationConfig, simulate_dataset
