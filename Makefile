@@ -13,7 +13,8 @@ export OMP_NUM_THREADS ?= 1
 .PHONY: install node test test-all demo bench lint clean help
 
 help:
-	@echo "make demo      create .venv, install, simulate + validate + summarise a small dataset"
+	@echo "make demo      create .venv, install, simulate, clean, ERP statistics + figures, labels,"
+	@echo "               frame export and reward-model CV on a small dataset (~10 min on 2 cores)"
 	@echo "make test      create .venv if needed, run the test suite (without slow tests)"
 	@echo "make test-all  the whole suite, slow tests included"
 	@echo "make bench     run the benchmarks in bench/"
@@ -41,15 +42,24 @@ test-all: $(STAMP) node
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 demo: $(STAMP)
-	$(BIN)/cogreward simulate --out $(DEMO)/dataset --subjects 3 --duration-s 120 --seed 0 --n-jobs 2 --overwrite
+	$(BIN)/cogreward simulate --out $(DEMO)/dataset --subjects 5 --duration-s 120 --seed 0 --n-jobs 2 --overwrite
 	$(BIN)/cogreward validate $(DEMO)/dataset
 	$(BIN)/cogreward info $(DEMO)/dataset
-	$(BIN)/cogreward preprocess $(DEMO)/dataset --n-jobs 2
+	$(BIN)/cogreward preprocess $(DEMO)/dataset --tasks emergencybraking --n-jobs 2
+	$(BIN)/cogreward erp $(DEMO)/dataset --n-permutations 10000 --n-jobs 2
+	$(BIN)/cogreward labels $(DEMO)/dataset
+	$(BIN)/cogreward export $(DEMO)/dataset --out $(DEMO)/frames --overwrite
+	$(BIN)/cogreward train-reward $(DEMO)/frames --out $(DEMO)/model --models light --overwrite
 	@echo
 	@echo "demo outputs:"
 	@echo "  dataset       $(DEMO)/dataset"
 	@echo "  ground truth  $(DEMO)/dataset/derivatives/simulation"
 	@echo "  cleaned EEG   $(DEMO)/dataset/derivatives/cogpipe (one *_desc-clean_report.html per recording)"
+	@echo "  ERP figure    $(DEMO)/dataset/derivatives/erp/figures/erp_Cz.png (stats.json, trials.tsv beside it)"
+	@echo "  labels        $(DEMO)/dataset/derivatives/erp/labels.tsv (labels.json: threshold, balance)"
+	@echo "  frames        $(DEMO)/frames (manifest.parquet, frames.npy)"
+	@echo "  reward model  $(DEMO)/model (summary.md: the CV table)"
+	@cat $(DEMO)/model/summary.md 2>/dev/null || true
 
 bench: $(STAMP)
 	for f in bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
