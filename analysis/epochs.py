@@ -36,6 +36,7 @@ import numpy as np
 import pandas as pd
 
 from cogdata import Dataset, Recording
+from cogdata.dataset import frame_on_display
 from cogdata.errors import DatasetError, StreamNotAvailable
 from cogdata.layout import DISPLAY_SIZE, EVENT_BRAKE_ONSET, SEMANTIC_CLASSES
 
@@ -138,7 +139,7 @@ def gaze_on_lead(
             rows.append((onset, False, np.nan, 0))
             continue
         ts = t[valid]
-        shown = np.clip(np.searchsorted(frame_times, ts, side="right") - 1, 0, len(frames) - 1)
+        shown = np.clip(frame_on_display(frame_times, ts), 0, len(frames) - 1)
         unique, inverse = np.unique(shown, return_inverse=True)
         boxes = lead_boxes(frames[unique], lead_class=lead_class)[inverse]
         gx, gy = x[valid], y[valid]

@@ -13,7 +13,6 @@ import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from cogdata import io as cio
@@ -107,6 +106,7 @@ def run_labels(
             f"({len(trials)} trials): nothing to label"
         )
     table, summary = lab.label_trials(epochs, rule)
+    n_trials = trial_counts(trials)
     keep_cols = [*TRIAL_KEYS, "measure_uv", "label"]
     merged = trials.merge(table[keep_cols], on=list(TRIAL_KEYS), how="left")
     merged = merged.rename(columns={"onset": "onset_s"})
@@ -116,17 +116,10 @@ def run_labels(
         "gaze_checked", "gaze_on_lead", "gaze_fraction", "measure_uv", "label",
     ]  # fmt: skip
     merged = merged[[c for c in columns if c in merged.columns]]
-    counts = ep_mod.drop_counts(trials)
-    summary["n_trials"] = {
-        "total": int(len(trials)),
-        "kept": int(counts.loc["total", "kept"]),
-        **{f"dropped_{r}": int(counts.loc["total", r]) for r in ep_mod.DROP_REASONS},
-    }
-    summary["drop_counts_per_subject"] = {
-        s: {k: int(v) for k, v in row.items()} for s, row in counts.drop(index="total").iterrows()
-    }
+    summary["drop_counts_per_subject"] = n_trials.pop("per_subject")
+    summary["subjects_without_kept_trials"] = n_trials.pop("subjects_without_kept_trials")
+    summary["n_trials"] = n_trials
     summary["epochs"] = params
-    summary["subjects_without_kept_trials"] = without_kept_trials(counts)
     truth = simulation_truth(root)
     if truth is not None:
         summary["agreement_with_simulation"] = lab.agreement(table, truth, list(TRIAL_KEYS))
@@ -172,14 +165,6 @@ def labels_for_export(labels_tsv: Path) -> pd.DataFrame:
     if rule is not None:
         table.attrs["label_rule"] = rule
     return table
-
-
-def as_float(value) -> float | None:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        return None
-    return out if np.isfinite(out) else None
 
 
 def run_erp(
@@ -236,17 +221,7 @@ def run_erp(
     if absent:
         raise ValueError(f"--conditions: {absent} not found in column {condition_column!r} "
                          f"(levels: {', '.join(sorted(present))})")  # fmt: skip
-    counts = ep_mod.drop_counts(trials)
-    n_trials = {
-        "total": int(len(trials)),
-        "kept": int(counts.loc["total", "kept"]),
-        **{f"dropped_{r}": int(counts.loc["total", r]) for r in ep_mod.DROP_REASONS},
-        "per_subject": {
-            s: {k: int(v) for k, v in row.items()}
-            for s, row in counts.drop(index="total").iterrows()
-        },
-    }
-    n_trials["subjects_without_kept_trials"] = without_kept_trials(counts)
+    n_trials = trial_counts(trials)
     extra = [c for c in ("lighting",) if c in md.columns and c != condition_column]
     stats, table = erp_statistics(
         epochs, condition_column=condition_column, conditions=tuple(conditions),
@@ -289,6 +264,23 @@ def run_erp(
     cio.write_json(dest / "provenance.json", record)
     stats["_summary_lines"] = _summary_lines(stats, dest)
     return stats
+
+
+def trial_counts(trials: pd.DataFrame) -> dict:
+    """Trials in total, kept and dropped per reason, per subject, and the subjects left with
+    no kept trial (``n_trials`` of stats.json and labels.json)."""
+    counts = ep_mod.drop_counts(trials)
+    total = counts.loc["total"]
+    return {
+        "total": int(len(trials)),
+        "kept": int(total["kept"]),
+        **{f"dropped_{r}": int(total[r]) for r in ep_mod.DROP_REASONS},
+        "per_subject": {
+            s: {k: int(v) for k, v in row.items()}
+            for s, row in counts.drop(index="total").iterrows()
+        },
+        "subjects_without_kept_trials": without_kept_trials(counts),
+    }
 
 
 def without_kept_trials(counts: pd.DataFrame) -> list[str]:

@@ -798,24 +798,13 @@ def peak_latencies(
 
 def _pearson(x: np.ndarray, y: np.ndarray, n_permutations: int, seed, level: str) -> dict:
     n = int(len(x))
+    skipped = None
     if n < 3:
-        return {
-            "level": level,
-            "n": n,
-            "r": None,
-            "p": None,
-            "p_perm": None,
-            "skipped": f"a correlation needs at least 3 {level}s with a reaction time, got {n}",
-        }
-    if np.ptp(x) == 0 or np.ptp(y) == 0:
-        return {
-            "level": level,
-            "n": n,
-            "r": None,
-            "p": None,
-            "p_perm": None,
-            "skipped": f"latency or reaction time is constant over the {n} {level}s",
-        }
+        skipped = f"a correlation needs at least 3 {level}s with a reaction time, got {n}"
+    elif np.ptp(x) == 0 or np.ptp(y) == 0:
+        skipped = f"latency or reaction time is constant over the {n} {level}s"
+    if skipped:
+        return {"level": level, "n": n, "r": None, "p": None, "p_perm": None, "skipped": skipped}
     res = sp_stats.pearsonr(x, y)
     rng = np.random.default_rng(seed) if not isinstance(seed, np.random.Generator) else seed
     perm = sp_stats.pearsonr(
@@ -908,7 +897,7 @@ def latency_rt(
 
 
 # -- drop counts, the trial table ----------------------------------------------------------------
-def drop_counts(epochs: mne.BaseEpochs) -> dict[str, int]:
+def drop_log_counts(epochs: mne.BaseEpochs) -> dict[str, int]:
     """Count kept and dropped epochs from ``epochs.drop_log``.
 
     Reasons containing ``"gaze"`` (case-insensitive) count as ``dropped_gaze``; other reasons
@@ -1007,7 +996,7 @@ def erp_statistics(
     ----------
     n_trials : mapping | None
         ``kept``, ``dropped_gaze``, ``dropped_artifact`` as counted by the epoching; None
-        derives them from ``epochs.drop_log`` (:func:`drop_counts`).
+        derives them from ``epochs.drop_log`` (:func:`drop_log_counts`).
     extra_columns : sequence of str
         Further metadata columns whose levels get grand-average peaks (e.g. ``lighting``);
         columns absent from the metadata are skipped.
@@ -1071,7 +1060,7 @@ def erp_statistics(
         peaks[column] = {
             level: {ch: _peak(ev, ch, p3_window) for ch in channels} for level, ev in grand.items()
         }
-    counts = dict(n_trials) if n_trials is not None else drop_counts(epochs)
+    counts = dict(n_trials) if n_trials is not None else drop_log_counts(epochs)
     counts.setdefault("kept", len(epochs))
     subjects = sorted(md[subject_column].astype(str).unique()) if subject_column in md else []
     stats = {

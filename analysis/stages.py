@@ -1120,6 +1120,14 @@ def _data_rank(raw: mne.io.BaseRaw, picks: np.ndarray, decim: int) -> int:
     return int(np.sum(eig > eig[-1] * 1e-10))
 
 
+def _check_ica_highpass(raw: mne.io.BaseRaw, highpass_hz: float) -> float:
+    """``ica.highpass_hz`` checked against the recording: in (0, min(Nyquist, 100)) Hz."""
+    return _check_number(
+        "ica.highpass_hz", highpass_hz, low=0.0, low_open=True,
+        high=min(raw.info["sfreq"] / 2.0, 100.0), high_open=True, hint=" (Hz)",
+    )  # fmt: skip
+
+
 def _ica_copy(raw: mne.io.BaseRaw, highpass_hz: float) -> mne.io.BaseRaw:
     """The copy ICA is fitted and labelled on: high-passed at ``highpass_hz``, 100 Hz low-pass
     where the data extend above it (ICLabel's 1-100 Hz), average reference.
@@ -1203,16 +1211,7 @@ def fit_ica(
     for name, value in (("ica.extended", extended), ("ica.ortho", ortho)):
         if not isinstance(value, bool):
             raise _fail(f"{name}={value!r} must be true or false")
-    nyquist = raw.info["sfreq"] / 2.0
-    highpass_hz = _check_number(
-        "ica.highpass_hz",
-        highpass_hz,
-        low=0.0,
-        low_open=True,
-        high=min(nyquist, 100.0),
-        high_open=True,
-        hint=" (Hz)",
-    )
+    highpass_hz = _check_ica_highpass(raw, highpass_hz)
     decim = _check_number("ica.decim", decim, low=1, integer=True)
     max_iter = _check_number("ica.max_iter", max_iter, low=1, integer=True)
     random_state = _check_number("ica.random_state", random_state, low=0, integer=True)
@@ -1329,16 +1328,7 @@ def label_components(
 
     _check_raw(raw, "ica", positions=True)
     brain_threshold = _check_number("ica.brain_threshold", brain_threshold, low=0.0, high=1.0)
-    nyquist = raw.info["sfreq"] / 2.0
-    highpass_hz = _check_number(
-        "ica.highpass_hz",
-        highpass_hz,
-        low=0.0,
-        low_open=True,
-        high=min(nyquist, 100.0),
-        high_open=True,
-        hint=" (Hz)",
-    )
+    highpass_hz = _check_ica_highpass(raw, highpass_hz)
     torch_threads = _check_number("ica.torch_threads", torch_threads, low=1, integer=True)
     if ica.current_fit == "unfitted":
         raise _fail("ica: the ICA is not fitted; run fit_ica first")

@@ -36,6 +36,14 @@ logger = logging.getLogger("cogdata")
 EEG_EXTENSIONS = (".vhdr", ".set", ".edf", ".bdf", ".fif")
 
 
+def frame_on_display(frame_times: np.ndarray, t: float | np.ndarray) -> np.ndarray:
+    """Index of the frame on display at ``t``: the last frame whose onset is <= ``t``.
+
+    -1 where ``t`` precedes the first frame (callers clip or refuse, as they need).
+    """
+    return np.searchsorted(np.asarray(frame_times), t, side="right") - 1
+
+
 @dataclass
 class Window:
     """All streams of one recording cut to ``[tmin, tmax)`` s on the shared EEG clock."""
@@ -274,9 +282,10 @@ class Recording:
         return index["onset"].to_numpy(dtype=float)
 
     def frame_at(self, t: float | np.ndarray) -> np.ndarray:
-        """Index of the frame on display at time ``t`` (the last frame with onset <= t)."""
+        """Index of the frame on display at time ``t`` (the last frame with onset <= t);
+        times before the first frame give frame 0."""
         times = self.frame_times()
-        return np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1)
+        return np.clip(frame_on_display(times, t), 0, len(times) - 1)
 
     def window(self, tmin: float, tmax: float, *, load_eeg: bool = True) -> Window:
         """Cut every stream of the recording to ``[tmin, tmax)`` seconds, aligned."""

@@ -21,7 +21,6 @@ the three consecutive frames ending with the one on display at onset).
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -78,8 +77,10 @@ def frame_stack_indices(
     (the last frame whose onset is <= t) plus each offset. Raises ValueError where a stack
     would leave the recording.
     """
+    from .dataset import frame_on_display
+
     onsets = np.atleast_1d(np.asarray(onsets, dtype=float))
-    on_display = np.searchsorted(frame_times, onsets, side="right") - 1
+    on_display = frame_on_display(frame_times, onsets)
     idx = on_display[:, None] + np.asarray(offsets, dtype=int)[None, :]
     outside = (idx < 0).any(axis=1) | (idx >= len(frame_times)).any(axis=1) | (on_display < 0)
     if outside.any():
@@ -418,9 +419,3 @@ class FrameStackDataset:
 
             return torch.from_numpy(frames), torch.tensor(label, dtype=torch.int64)
         return frames, label
-
-
-def describe(path: str | Path) -> str:
-    """One paragraph about an export (what `cogreward info` prints for an export folder)."""
-    exp = FrameExport(path)
-    return repr(exp) + "\n" + json.dumps(exp.meta.get("class_balance", {}))

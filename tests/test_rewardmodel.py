@@ -269,7 +269,11 @@ def test_reward_refuses_bad_input(trained):
             CognitiveReward.load(trained, device="cuda")
 
 
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="no GPU")
+@pytest.mark.skipif(
+    not torch.cuda.is_available(),
+    reason="needs a CUDA GPU (none on this machine); the CPU path is tested above, and asking "
+    "for cuda without one is refused with a clear error (test_reward_refuses_bad_input)",
+)
 def test_reward_on_gpu_matches_cpu(trained):
     frames = random_stacks(16).numpy()
     gpu = CognitiveReward.load(trained, device="cuda")
