@@ -7,9 +7,9 @@ import json
 import sys
 from pathlib import Path
 
-from .epochs import DEFAULTS as EPOCH_DEFAULTS
-from .labels import DEFAULTS as LABEL_DEFAULTS
-from .labels import STUDY_RULE
+from .erp.epochs import DEFAULTS as EPOCH_DEFAULTS
+from .erp.labels import DEFAULTS as LABEL_DEFAULTS
+from .erp.labels import STUDY_RULE
 
 
 def _floats(text: str) -> list[float]:
@@ -87,8 +87,9 @@ def _epoch_params(args: argparse.Namespace) -> dict:
 
 
 def _cmd_labels(args: argparse.Namespace) -> int:
-    from .erp import out_dir, run_labels
-    from .labels import LabelError
+    from .erp.labels import LabelError
+    from .erp.outputs import out_dir
+    from .erp.run_labels import run_labels
 
     rule = dict(STUDY_RULE) if args.study_rule else dict(LABEL_DEFAULTS)
     for key, value in (("channels", args.channels), ("measure", args.measure),
@@ -139,7 +140,8 @@ def _cmd_labels(args: argparse.Namespace) -> int:
 def _cmd_export(args: argparse.Namespace) -> int:
     from cogdata.export import FrameExport, export_frames
 
-    from .erp import labels_for_export, out_dir
+    from .erp.outputs import out_dir
+    from .erp.run_labels import labels_for_export
 
     labels_path = args.labels or out_dir(args.root) / "labels.tsv"
     table = labels_for_export(Path(labels_path))
@@ -167,7 +169,8 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_erp(args: argparse.Namespace) -> int:
-    from .erp import out_dir, run_erp
+    from .erp.outputs import out_dir
+    from .erp.run_erp import run_erp
 
     stats = run_erp(
         args.root,

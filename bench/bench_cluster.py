@@ -1,6 +1,6 @@
 """Benchmark: the 10,000-permutation spatio-temporal cluster test of the ERP statistics.
 
-The test of :func:`analysis.erp_stats.cluster_test` with ``spatial=True``: 64 EEG channels x
+The test of :func:`analysis.erp.clusters.cluster_test` with ``spatial=True``: 64 EEG channels x
 250 samples (-0.2 to 0.796 s at 250 Hz), 60 "active" vs 60 "passive" epochs, independent-samples
 t, cluster-forming threshold at two-sided p = 0.05 (t quantile, 118 df), channel neighbours from
 :func:`mne.channels.find_ch_adjacency`, 10,000 permutations, timed with ``n_jobs=1`` and
@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> None:
 
     import mne
 
-    from analysis.erp_stats import cluster_test
+    from analysis.erp.clusters import cluster_test
 
     mne.set_log_level("WARNING")
     epochs = synthetic_epochs(args.n_epochs)

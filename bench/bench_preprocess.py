@@ -2,10 +2,10 @@
 
 Simulates one participant's braking sessions (default 360 s, the study's ~6-minute session;
 simulation time is not counted) unless ``--root`` names an existing dataset, loads the first
-recording and runs :func:`analysis.stages.run_stages` with the shipped defaults. Prints, per
-stage, the wall-clock seconds and the peak resident memory during the stage (Linux VmHWM,
-reset before each stage), then the total against the baseline measured on this 2-core machine
-before optimisation (51 s, 2.7 GB peak, ICA 22 s) and the goal (<= 30 s, <= 2 GB).
+recording and runs :func:`analysis.preprocess.stages.run_stages` with the shipped defaults.
+Prints, per stage, the wall-clock seconds and the peak resident memory during the stage (Linux
+VmHWM, reset before each stage), then the total against the baseline measured on this 2-core
+machine before optimisation (51 s, 2.7 GB peak, ICA 22 s) and the goal (<= 30 s, <= 2 GB).
 
 ``--unoptimised`` also runs, in the same process and on the same recording, the configuration
 that the optimisation replaced (ICA on every component the rank allows, no decimation), so that
@@ -47,7 +47,7 @@ def _warm_imports() -> float:
     import pyprep  # noqa: F401
     import torch  # noqa: F401
 
-    import analysis.stages  # noqa: F401
+    import analysis.preprocess.stages  # noqa: F401
 
     return time.perf_counter() - started
 
@@ -70,7 +70,7 @@ def _recording(root: Path | None, duration_s: float, tmp: Path) -> tuple[mne.io.
 
 
 def _run(raw: mne.io.BaseRaw, config: dict | None) -> dict:
-    from analysis.stages import run_stages
+    from analysis.preprocess.stages import run_stages
 
     started = time.perf_counter()
     _, findings = run_stages(raw.copy(), config)
@@ -128,7 +128,7 @@ def _benchmark(raw: mne.io.BaseRaw, label: str, import_s: float, args) -> None:
 
     runs = [_run(raw, None) for _ in range(max(1, args.repeats))]
     best = min(runs, key=lambda f: f["_total_s"])
-    _print("defaults (analysis.stages.DEFAULTS)", best)
+    _print("defaults (analysis.preprocess.stages.DEFAULTS)", best)
 
     total = best["_total_s"]
     peak = max(f["peak_mb"] for s, f in best.items() if not s.startswith("_"))

@@ -22,8 +22,8 @@ def main() -> None:
     parser.add_argument("--dask", action="store_true", help="also time a 2-worker LocalCluster")
     args = parser.parse_args()
 
-    from analysis.config import load_config
-    from analysis.pipeline import PIPELINE, preprocess_dataset
+    from analysis.preprocess.config import load_config
+    from analysis.preprocess.runner import PIPELINE, preprocess_dataset
     from cogdata.simulate import SimulationConfig, simulate_dataset
 
     config = load_config()

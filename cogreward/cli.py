@@ -56,8 +56,8 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_preprocess(args: argparse.Namespace) -> int:
-    from analysis.config import ConfigError, load_config
-    from analysis.pipeline import preprocess_dataset
+    from analysis.preprocess.config import ConfigError, load_config
+    from analysis.preprocess.runner import preprocess_dataset
 
     try:
         config = load_config(args.config)
@@ -147,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--config",
         type=Path,
         default=None,
-        help="TOML file overriding the defaults (see analysis/default_config.toml)",
+        help="TOML file overriding the defaults (see analysis/preprocess/default_config.toml)",
     )
     p.add_argument("--subjects", nargs="+", default=None, help="only these subject labels")
     p.add_argument("--tasks", nargs="+", default=None, help="only these tasks")

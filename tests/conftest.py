@@ -49,8 +49,8 @@ def cleaned_root(tmp_path_factory) -> Path:
     pipeline defaults (``derivatives/cogpipe``, no reports): the ERP, label and export fixture
     (~230 kept trials). About 2 minutes on two cores.
     """
-    from analysis.config import load_config
-    from analysis.pipeline import preprocess_dataset
+    from analysis.preprocess.config import load_config
+    from analysis.preprocess.runner import preprocess_dataset
     from cogdata.simulate import SimulationConfig, simulate_dataset
 
     root = tmp_path_factory.mktemp("cleaned") / "dataset"

@@ -14,9 +14,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.epochs import dataset_epochs, drop_counts, lead_boxes, recording_epochs
-from analysis.erp import out_dir, run_labels
-from analysis.labels import STUDY_RULE, LabelError, assign_labels
+from analysis.erp.epochs import dataset_epochs, drop_counts, lead_boxes, recording_epochs
+from analysis.erp.labels import STUDY_RULE, LabelError, assign_labels
+from analysis.erp.outputs import out_dir
+from analysis.erp.run_labels import run_labels
 from cogdata import Dataset
 from cogdata.errors import DatasetError
 from cogdata.export import FrameExport, FrameStackDataset
@@ -89,7 +90,7 @@ def test_epochs_carry_the_trial_metadata(cleaned_root, epoched):
 
 def test_bad_annotation_drops_the_trial_as_artifact(cleaned_root):
     rec = Dataset(cleaned_root).recordings(task="emergencybraking")[0]
-    from analysis.epochs import load_raw
+    from analysis.erp.epochs import load_raw
 
     raw = load_raw(rec)
     events = rec.events()
@@ -345,8 +346,8 @@ def test_erp_cluster_is_significant_with_enough_trials(tmp_path_factory):
     sessions x 120 s (~450 kept trials per condition), cleaned with the defaults; a cluster
     with p < 0.05 overlapping 300-500 ms at Pz, and none before 150 ms; the latency-RT
     correlation positive with p < 0.01. About 6-8 minutes on two cores."""
-    from analysis.config import load_config
-    from analysis.pipeline import preprocess_dataset
+    from analysis.preprocess.config import load_config
+    from analysis.preprocess.runner import preprocess_dataset
     from cogdata.simulate import SimulationConfig, simulate_dataset
 
     root = tmp_path_factory.mktemp("powered") / "dataset"
@@ -378,7 +379,7 @@ def test_erp_latency_rt_truth(erp_done):
 
     The issue asks for the measured r within 0.1 of r_true (the same trials' true latencies).
     That is not met on this simulator (measured 0.47-0.72 against 0.79-0.93; an oracle filter
-    with the true topography and waveform reaches ~0.68, see analysis.erp_stats): the
+    with the true topography and waveform reaches ~0.68, see analysis.erp.latency): the
     single-trial latency error is of the order of the true latency spread. The gap is printed
     and reported in the closing note rather than asserted with a made-up tolerance."""
     from scipy.stats import pearsonr
@@ -453,7 +454,8 @@ def test_subject_without_kept_trials_is_named():
     """A subject whose trials were all dropped is named in one warning line, not an error."""
     from pathlib import Path
 
-    from analysis.erp import _summary_lines, without_kept_trials
+    from analysis.erp.outputs import without_kept_trials
+    from analysis.erp.run_erp import _summary_lines
 
     trials = pd.DataFrame(
         {

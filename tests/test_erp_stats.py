@@ -1,4 +1,4 @@
-"""ERP statistics and figures (analysis.erp_stats, analysis.erp_figures) against the simulator.
+"""ERP statistics and figures (analysis.erp.stats, analysis.erp.figures) against the simulator.
 
 The epochs here are built from the raw simulated EEG by a short route, not the cleaning
 pipeline (an end-to-end test through it lives with the epoching): band-pass 0.5-30 Hz, resample
@@ -23,7 +23,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis import erp_figures, erp_stats
+from analysis.erp import figures as erp_figures
+from analysis.erp import stats as erp_stats
 from cogdata.errors import DatasetError
 
 N_PERM = 1000
@@ -178,7 +179,7 @@ def test_latency_rt_recovers_a_positive_correlation(epochs, truth):
 
     The issue's tolerance (within 0.1 of the r from the true latencies) is not met on this
     simulator: r ~0.72 (0.47 on another seed) against 0.91 from the true latencies, and even
-    an oracle matched filter reaches ~0.68 (see the analysis.erp_stats docstring). This test
+    an oracle matched filter reaches ~0.68 (see the analysis.erp.latency docstring). This test
     asserts what the estimate does achieve.
     """
     result = erp_stats.latency_rt(epochs, n_permutations=N_PERM, seed=0)

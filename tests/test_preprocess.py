@@ -18,8 +18,8 @@ from pathlib import Path
 import mne
 import pytest
 
-from analysis.config import ConfigError, default_config, load_config
-from analysis.pipeline import PIPELINE, output_paths, preprocess_dataset
+from analysis.preprocess.config import ConfigError, default_config, load_config
+from analysis.preprocess.runner import PIPELINE, output_paths, preprocess_dataset
 from cogdata import Dataset
 from cogdata.schemas_io import check_json
 
@@ -156,7 +156,7 @@ def test_config_errors_name_the_setting(tmp_path):
 
 
 def test_shipped_toml_matches_the_stage_defaults():
-    from analysis import stages
+    from analysis.preprocess import stages
 
     assert default_config() == stages.DEFAULTS
 

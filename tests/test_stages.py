@@ -1,10 +1,10 @@
 """Truths of the preprocessing stages: the simulator's ground truth is what the stages recover.
 
 One small dataset (2 participants x 4 braking sessions x 180 s) is simulated once for the module
-and every recording is cleaned once with the shipped defaults (:data:`analysis.stages.DEFAULTS`);
-the truth tests then compare what the stages found or left with
-``derivatives/simulation/``. Each assertion states its tolerance. Bad-input tests use a short
-piece of one recording.
+and every recording is cleaned once with the shipped defaults
+(:data:`analysis.preprocess.stages.DEFAULTS`); the truth tests then compare what the stages
+found or left with ``derivatives/simulation/``. Each assertion states its tolerance. Bad-input
+tests use a short piece of one recording.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis import stages
-from analysis.stages import (
+from analysis.preprocess import stages
+from analysis.preprocess.stages import (
     DEFAULTS,
     filter_raw,
     find_bad_channels,

@@ -157,7 +157,7 @@ def gaze_on_lead(
 
 def clean_path(rec: Recording) -> Path:
     """The cleaned recording of ``cogreward preprocess`` (``derivatives/cogpipe``)."""
-    from .pipeline import output_paths
+    from ..preprocess.runner import output_paths
 
     return output_paths(rec.root, rec.key, report=False)["clean"]
 

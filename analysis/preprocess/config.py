@@ -1,8 +1,8 @@
 """The preprocessing configuration: one TOML file that ships the study's defaults.
 
-``analysis/default_config.toml`` is the source of the defaults. A user's file (``--config``)
-overrides any subset of it; unknown sections or keys, values of the wrong type and values out
-of range are refused with one line naming the file and the setting.
+``analysis/preprocess/default_config.toml`` is the source of the defaults. A user's file
+(``--config``) overrides any subset of it; unknown sections or keys, values of the wrong type
+and values out of range are refused with one line naming the file and the setting.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ class ConfigError(ValueError):
 
 def default_config() -> dict:
     """The shipped defaults, as a nested dict ``{stage: {parameter: value}}``."""
-    text = resources.files("analysis").joinpath("default_config.toml").read_text()
+    text = resources.files("analysis.preprocess").joinpath("default_config.toml").read_text()
     return tomllib.loads(text)
 
 

@@ -2,7 +2,7 @@
 
 * :func:`plot_erp`: grand-average ERP at one channel, one line per condition (mean of the
   per-subject averages, with a +-1 SEM band over subjects when there are several), the
-  significant clusters of a :func:`~analysis.erp_stats.cluster_test` shaded grey;
+  significant clusters of a :func:`~analysis.erp.clusters.cluster_test` shaded grey;
 * :func:`plot_subject_erps`: every subject's average per condition at a few channels;
 * :func:`plot_topomaps`: scalp maps at each condition's P3 peak;
 * :func:`plot_latency_rt`: single-trial P3 latency vs reaction time with the least-squares line;
@@ -23,7 +23,7 @@ import mne
 import numpy as np
 from matplotlib.figure import Figure
 
-from .erp_stats import P3_WINDOW_S, evoked_by, grand_average_by
+from .evoked import P3_WINDOW_S, evoked_by, grand_average_by
 
 #: Line colours of the conditions, in order (colour-blind-safe Okabe-Ito).
 COLORS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9")
@@ -308,7 +308,7 @@ def erp_figures(
     Parameters
     ----------
     stats : mapping
-        The dict of :func:`~analysis.erp_stats.erp_statistics`.
+        The dict of :func:`~analysis.erp.stats.erp_statistics`.
     trials : pandas.DataFrame | None
         Its trial table (``p3_latency_s``, ``rt_column``, ``subject_column``); None skips
         the latency figure.

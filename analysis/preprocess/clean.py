@@ -1,4 +1,5 @@
-"""Compose the stages of :mod:`analysis.stages` into the study's cleaning of one recording.
+"""Compose the stages of :mod:`analysis.preprocess.stages` into the study's cleaning of one
+recording.
 
 :func:`clean_raw` checks the input, runs every stage with its section of the config, and
 returns the cleaned raw, the log (what each stage found, with per-stage seconds and peak
@@ -10,7 +11,7 @@ from __future__ import annotations
 import mne
 import numpy as np
 
-MIN_DURATION_S = 10.0
+from .common import MIN_DURATION_S
 
 
 def check_input(raw: mne.io.BaseRaw, *, recording: str = "recording") -> None:

@@ -40,6 +40,7 @@ from cogdata import Dataset, DatasetError, RecordingKey
 from cogdata import io as cio
 from cogdata.provenance import package_versions
 
+from ..checks import one_line
 from .config import config_hash, dump_config
 
 logger = logging.getLogger("analysis")
@@ -108,11 +109,6 @@ def is_up_to_date(paths: dict[str, Path], key: str) -> bool:
         return json.loads(paths["provenance"].read_text()).get("cache_key") == key
     except (OSError, json.JSONDecodeError):
         return False
-
-
-def _one_line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    return text[0] if text else type(exc).__name__
 
 
 def _canonical_annotations(raw) -> None:
@@ -225,7 +221,7 @@ def preprocess_recording(
             outputs={k: str(v) for k, v in paths.items()},
         )
     except (DatasetError, ValueError, RuntimeError, KeyError) as exc:
-        msg = _one_line(exc)
+        msg = one_line(exc)
         return Outcome(
             label,
             "failed",
@@ -237,7 +233,7 @@ def preprocess_recording(
         return Outcome(
             label,
             "failed",
-            error=f"{label}: {type(exc).__name__}: {_one_line(exc)}",
+            error=f"{label}: {type(exc).__name__}: {one_line(exc)}",
             seconds=time.perf_counter() - started,
         )
 
@@ -282,7 +278,7 @@ def preprocess_dataset(
     root : path-like
         Dataset root.
     config : dict
-        Full, validated config (:func:`analysis.config.load_config`).
+        Full, validated config (:func:`analysis.preprocess.config.load_config`).
     subjects, tasks : list of str | None
         Restrict to these.
     n_jobs : int

@@ -1,0 +1,477 @@
+"""Stage 7: ICA (the study: AMICA; here picard / extended infomax), ICLabel classes
+(mne-icalabel), a sphere-model dipole per component, and removal of non-brain and
+non-dipolar components."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import mne
+import numpy as np
+
+from ..checks import check_choice, check_number, fail
+from .common import check_raw, eeg_picks
+
+logger = logging.getLogger(__name__)
+
+#: Names of ICLabel's seven classes, in the order of ``ica.labels_scores_`` columns.
+ICLABEL_CLASSES = (
+    "brain",
+    "muscle artifact",
+    "eye blink",
+    "heart beat",
+    "line noise",
+    "channel noise",
+    "other",
+)
+
+#: The stage's parameters with the study's defaults.
+DEFAULTS: dict[str, dict[str, Any]] = {
+    "ica": {
+        "method": "picard",
+        "extended": True,
+        "ortho": False,
+        "n_components": 7,
+        "highpass_hz": 1.0,
+        "decim": 3,
+        "max_iter": 500,
+        "random_state": 97,
+        "brain_threshold": 0.5,
+        "rv_threshold": 0.15,
+        "torch_threads": 1,
+    },
+}
+
+
+def _data_rank(raw: mne.io.BaseRaw, picks: np.ndarray, decim: int) -> int:
+    """Numerical rank of the EEG data (eigenvalues above 1e-10 of the largest)."""
+    data = raw._data[picks, ::decim]  # a strided view: no copy of the recording
+    cov = data @ data.T / data.shape[1]
+    eig = np.linalg.eigvalsh(cov)
+    return int(np.sum(eig > eig[-1] * 1e-10))
+
+
+def _check_ica_highpass(raw: mne.io.BaseRaw, highpass_hz: float) -> float:
+    """``ica.highpass_hz`` checked against the recording: in (0, min(Nyquist, 100)) Hz."""
+    return check_number(
+        "ica.highpass_hz", highpass_hz, low=0.0, low_open=True,
+        high=min(raw.info["sfreq"] / 2.0, 100.0), high_open=True, hint=" (Hz)",
+    )  # fmt: skip
+
+
+def _ica_copy(raw: mne.io.BaseRaw, highpass_hz: float) -> mne.io.BaseRaw:
+    """The copy ICA is fitted and labelled on: high-passed at ``highpass_hz``, 100 Hz low-pass
+    where the data extend above it (ICLabel's 1-100 Hz), average reference.
+    """
+    copy_ = raw.copy().pick("eeg", exclude=())
+    h_freq = None
+    if copy_.info["lowpass"] is not None and copy_.info["lowpass"] > 100.0:
+        h_freq = 100.0 if copy_.info["sfreq"] / 2.0 > 100.0 else None
+    copy_.filter(
+        highpass_hz, h_freq, method="fir", phase="zero", fir_design="firwin", verbose=False
+    )
+    if not copy_.info["custom_ref_applied"]:
+        copy_.set_eeg_reference("average", projection=False, verbose=False)
+    return copy_
+
+
+def fit_ica(
+    raw: mne.io.BaseRaw,
+    *,
+    method: str = "picard",
+    extended: bool = True,
+    ortho: bool = False,
+    n_components: int | float = 7,
+    highpass_hz: float = 1.0,
+    decim: int = 3,
+    max_iter: int = 500,
+    random_state: int = 97,
+) -> tuple[mne.preprocessing.ICA, dict]:
+    """Fit ICA on a high-passed (and decimated) copy of the recording.
+
+    Picard with ``extended=True, ortho=False`` converges to the extended-infomax solution
+    (ICLabel's training decompositions); the study used AMICA. The copy is high-passed at
+    ``highpass_hz`` (1 Hz: slow drifts make ICA unstable) and the fit uses every ``decim``-th
+    sample (ICA needs the spatial statistics, not the spectrum; 360 s at 250 Hz with decim 3
+    leave 30 000 samples, 600 per squared component for 7 components). ``BAD_*`` annotated
+    spans are left out. The number of components is capped at the data's rank, which
+    interpolation and the average reference reduce (64 channels, k interpolated: 63 - k); the
+    PCA dimensions beyond ``n_components`` are kept unchanged by :func:`apply_ica`.
+
+    Why 7 components: the removal rule (brain probability < 0.5 OR dipole residual variance
+    > 0.15) removes every component that is not a clean dipolar brain source. The simulated
+    background is Gaussian activity of ~300 dipoles, which no ICA can unmix: every component
+    beyond the ocular and alpha ones is an arbitrary, non-dipolar mixture (residual variance
+    0.2-0.7), and each one removed takes part of the P3 with it. In paired simulations the
+    fraction of the P3 kept at Pz was 0.92-1.04 with 7 components (blinks at Fp1 reduced to
+    3-6 %), 0.61-1.06 with 8, 0.18-0.95 with 10 and 0.41-0.74 with 15 (about 0.3-0.4 with 30
+    on whole datasets); with 4 the ocular components absorb part of the P3. On real recordings
+    with dipolar brain components (the study's AMICA at full rank) raise ``n_components``.
+
+    Parameters
+    ----------
+    raw : mne.io.Raw
+        Preloaded, interpolated, average-referenced recording (0.5 Hz data); not changed.
+    method : {"picard", "infomax", "fastica"}
+        ICA algorithm.
+    extended : bool
+        Extended (sub- and super-Gaussian) density, for picard and infomax.
+    ortho : bool
+        Picard's orthogonality constraint (False for the infomax solution).
+    n_components : int or float
+        Components (int, capped at the rank) or fraction of variance (float in (0, 1)).
+    highpass_hz : float
+        High-pass (Hz) of the copy ICA is fitted on.
+    decim : int
+        Use every ``decim``-th sample for fitting.
+    max_iter : int
+        Iteration limit.
+    random_state : int
+        Seed of the ICA's initialisation.
+
+    Returns
+    -------
+    ica : mne.preprocessing.ICA
+        The fitted decomposition.
+    findings : dict
+        ``n_components``, ``rank``, ``n_samples`` (used for fitting), ``n_iter``, ``method``,
+        ``decim``, ``highpass_hz``.
+    """
+    check_raw(raw, "ica", positions=True, min_good=4)
+    method = check_choice("ica.method", method, ("picard", "infomax", "fastica"))
+    for name, value in (("ica.extended", extended), ("ica.ortho", ortho)):
+        if not isinstance(value, bool):
+            raise fail(f"{name}={value!r} must be true or false")
+    highpass_hz = _check_ica_highpass(raw, highpass_hz)
+    decim = check_number("ica.decim", decim, low=1, integer=True)
+    max_iter = check_number("ica.max_iter", max_iter, low=1, integer=True)
+    random_state = check_number("ica.random_state", random_state, low=0, integer=True)
+    if isinstance(n_components, float) and not float(n_components).is_integer():
+        n_components = check_number(
+            "ica.n_components",
+            n_components,
+            low=0.0,
+            high=1.0,
+            low_open=True,
+            high_open=True,
+            hint=" (a fraction of variance, or a number of components)",
+        )
+    else:
+        n_components = check_number("ica.n_components", n_components, low=2, integer=True)
+    if raw.info["bads"]:
+        logger.warning("ica: channels %s are still marked bad and are left out", raw.info["bads"])
+    good = eeg_picks(raw, exclude="bads")
+    rank = _data_rank(raw, good, max(decim, 1))
+    if isinstance(n_components, int):
+        n_components = min(n_components, rank)
+    fit_data = _ica_copy(raw, highpass_hz)
+    n_fit = int(np.ceil(raw.n_times / decim))
+    if isinstance(n_components, int) and n_fit < 5 * n_components**2:
+        logger.warning(
+            "ica: %d samples for %d components (fewer than 5 per squared component); the "
+            "decomposition may be unstable: lower ica.decim or ica.n_components",
+            n_fit,
+            n_components,
+        )
+    fit_params: dict[str, Any] = {}
+    if method == "picard":
+        fit_params = {"extended": extended, "ortho": ortho}
+    elif method == "infomax":
+        fit_params = {"extended": extended}
+    ica = mne.preprocessing.ICA(
+        n_components=n_components,
+        method=method,
+        fit_params=fit_params,
+        max_iter=max_iter,
+        random_state=random_state,
+        verbose=False,
+    )
+    ica.fit(
+        fit_data,
+        picks=eeg_picks(fit_data, exclude="bads"),
+        decim=decim,
+        reject_by_annotation=True,
+        verbose=False,
+    )
+    del fit_data
+    findings = {
+        "method": method,
+        "extended": extended,
+        "ortho": ortho,
+        "n_components": int(ica.n_components_),
+        "rank": rank,
+        "n_samples": int(ica.n_samples_),
+        "n_iter": int(getattr(ica, "n_iter_", 0) or 0),
+        "decim": decim,
+        "highpass_hz": highpass_hz,
+        "random_state": random_state,
+    }
+    logger.info(
+        "ica: %s, %d components (rank %d) from %d samples, %d iterations",
+        method,
+        findings["n_components"],
+        rank,
+        findings["n_samples"],
+        findings["n_iter"],
+    )
+    return ica, findings
+
+
+def label_components(
+    raw: mne.io.BaseRaw,
+    ica: mne.preprocessing.ICA,
+    *,
+    brain_threshold: float = 0.5,
+    highpass_hz: float = 1.0,
+    torch_threads: int = 1,
+) -> tuple[mne.preprocessing.ICA, dict]:
+    """Classify the components with ICLabel (mne-icalabel) and flag those unlikely brain.
+
+    ICLabel expects an extended-infomax decomposition of average-referenced data filtered at
+    1-100 Hz (mne-icalabel warns otherwise): the components are labelled on the copy the ICA
+    was fitted on (:func:`fit_ica`: high-passed at ``highpass_hz``, low-passed at 100 Hz where
+    needed, average reference), and :func:`fit_ica` fits picard with ``extended=True,
+    ortho=False``.
+
+    Parameters
+    ----------
+    raw : mne.io.Raw
+        The recording the ICA was fitted on (0.5 Hz data; the copy is made here); not changed.
+    ica : mne.preprocessing.ICA
+        Fitted decomposition; ``ica.labels_`` and ``ica.labels_scores_`` are filled in.
+    brain_threshold : float
+        Components whose brain probability is below this are flagged, in [0, 1].
+    highpass_hz : float
+        High-pass (Hz) of the labelling copy; the same as :func:`fit_ica`'s.
+    torch_threads : int
+        Threads torch may use for the network (1 is fastest for this small network); the
+        previous setting is restored afterwards.
+
+    Returns
+    -------
+    ica : mne.preprocessing.ICA
+        The decomposition with labels.
+    findings : dict
+        ``components``: one dict per component (``component``, ``label``, ``probability`` of
+        that label, ``brain_probability``); ``below_brain_threshold`` (component indices).
+    """
+    from mne_icalabel import label_components as icalabel
+
+    check_raw(raw, "ica", positions=True)
+    brain_threshold = check_number("ica.brain_threshold", brain_threshold, low=0.0, high=1.0)
+    highpass_hz = _check_ica_highpass(raw, highpass_hz)
+    torch_threads = check_number("ica.torch_threads", torch_threads, low=1, integer=True)
+    if ica.current_fit == "unfitted":
+        raise fail("ica: the ICA is not fitted; run fit_ica first")
+    data = _ica_copy(raw, highpass_hz)
+    try:
+        import torch
+    except ImportError:  # mne-icalabel falls back to onnxruntime
+        torch = None
+    previous = torch.get_num_threads() if torch is not None else None
+    try:
+        if torch is not None:
+            torch.set_num_threads(torch_threads)
+        icalabel(data, ica, method="iclabel")
+    finally:
+        if torch is not None and previous is not None:
+            torch.set_num_threads(previous)
+    del data
+    scores = np.asarray(ica.labels_scores_)
+    components = []
+    for k, row in enumerate(scores):
+        best = int(np.argmax(row))
+        components.append(
+            {
+                "component": k,
+                "label": ICLABEL_CLASSES[best],
+                "probability": round(float(row[best]), 4),
+                "brain_probability": round(float(row[0]), 4),
+            }
+        )
+    flagged = [c["component"] for c in components if c["brain_probability"] < brain_threshold]
+    logger.info(
+        "ica: %d of %d components below brain probability %g",
+        len(flagged),
+        len(components),
+        brain_threshold,
+    )
+    return ica, {
+        "components": components,
+        "below_brain_threshold": flagged,
+        "brain_threshold": brain_threshold,
+    }
+
+
+def fit_component_dipoles(
+    raw: mne.io.BaseRaw, ica: mne.preprocessing.ICA, *, rv_threshold: float = 0.15
+) -> tuple[mne.preprocessing.ICA, dict]:
+    """Fit one equivalent dipole to each component's topography (sphere model, no MRI).
+
+    The component maps (``ica.get_components()``) are fitted as the time points of an
+    :class:`mne.Evoked` with :func:`mne.fit_dipole` in a sphere model fitted to the montage
+    (``mne.make_sphere_model("auto", "auto", info)``) and an ad-hoc noise covariance (equal
+    weights for all channels, as DIPFIT's residual variance). The residual variance is
+    ``1 - GOF``.
+
+    Parameters
+    ----------
+    raw : mne.io.Raw
+        The recording (for its montage); not changed.
+    ica : mne.preprocessing.ICA
+        Fitted decomposition.
+    rv_threshold : float
+        Components whose residual variance exceeds this are flagged, in (0, 1].
+
+    Returns
+    -------
+    ica : mne.preprocessing.ICA
+        The decomposition (unchanged).
+    findings : dict
+        ``residual_variance`` (per component), ``above_rv_threshold`` (indices),
+        ``positions_m`` (per component, head frame), ``rv_threshold``.
+    """
+    check_raw(raw, "ica", positions=True)
+    rv_threshold = check_number("ica.rv_threshold", rv_threshold, low=0.0, high=1.0, low_open=True)
+    if ica.current_fit == "unfitted":
+        raise fail("ica: the ICA is not fitted; run fit_ica first")
+    info = mne.pick_info(raw.info, [raw.ch_names.index(c) for c in ica.ch_names])
+    with info._unlock():
+        info["bads"] = []
+        info["projs"] = []
+    evoked = mne.EvokedArray(ica.get_components(), info, tmin=0.0, verbose=False)
+    evoked.set_eeg_reference("average", projection=True, verbose=False)
+    sphere = mne.make_sphere_model("auto", "auto", info, verbose=False)
+    cov = mne.make_ad_hoc_cov(info, verbose=False)
+    dipoles, _ = mne.fit_dipole(evoked, cov, sphere, n_jobs=1, verbose=False)
+    rv = np.clip(1.0 - dipoles.gof / 100.0, 0.0, 1.0)
+    flagged = [int(k) for k in np.flatnonzero(rv > rv_threshold)]
+    logger.info(
+        "ica: %d of %d components above residual variance %g", len(flagged), rv.size, rv_threshold
+    )
+    return ica, {
+        "residual_variance": [round(float(v), 4) for v in rv],
+        "above_rv_threshold": flagged,
+        "positions_m": [[round(float(x), 4) for x in p] for p in dipoles.pos],
+        "rv_threshold": rv_threshold,
+    }
+
+
+def select_components(labels: Mapping, dipoles: Mapping) -> tuple[list[int], list[dict]]:
+    """Components to remove: brain probability below threshold OR residual variance above.
+
+    Parameters
+    ----------
+    labels : dict
+        Findings of :func:`label_components`.
+    dipoles : dict
+        Findings of :func:`fit_component_dipoles`.
+
+    Returns
+    -------
+    exclude : list of int
+        Component indices to remove.
+    removed : list of dict
+        One dict per removed component: ``component``, ``label`` (ICLabel class),
+        ``probability`` (of that class), ``brain_probability``, ``residual_variance``,
+        ``reasons``.
+    """
+    rv = dipoles["residual_variance"]
+    low_brain = set(labels["below_brain_threshold"])
+    high_rv = set(dipoles["above_rv_threshold"])
+    removed = []
+    for comp in labels["components"]:
+        k = comp["component"]
+        reasons = []
+        if k in low_brain:
+            reasons.append(f"brain probability < {labels['brain_threshold']:g}")
+        if k in high_rv:
+            reasons.append(f"residual variance > {dipoles['rv_threshold']:g}")
+        if reasons:
+            removed.append({**comp, "residual_variance": rv[k], "reasons": reasons})
+    return [c["component"] for c in removed], removed
+
+
+def apply_ica(
+    raw: mne.io.BaseRaw, ica: mne.preprocessing.ICA, *, exclude: Iterable[int]
+) -> tuple[mne.io.BaseRaw, dict]:
+    """Remove components from the (0.5 Hz) recording; the others and the PCA rest stay.
+
+    Parameters
+    ----------
+    raw : mne.io.Raw
+        Preloaded recording with the channels the ICA was fitted on; cleaned in place.
+    ica : mne.preprocessing.ICA
+        Fitted decomposition; ``ica.exclude`` is set to ``exclude``.
+    exclude : sequence of int
+        Components to remove.
+
+    Returns
+    -------
+    raw : mne.io.Raw
+        The cleaned recording.
+    findings : dict
+        ``excluded`` (indices), ``n_excluded``, ``n_kept``.
+    """
+    check_raw(raw, "ica")
+    if ica.current_fit == "unfitted":
+        raise fail("ica: the ICA is not fitted; run fit_ica first")
+    exclude = sorted({int(k) for k in exclude})
+    if any(k < 0 or k >= ica.n_components_ for k in exclude):
+        raise fail(f"ica.exclude={exclude} names components outside 0..{ica.n_components_ - 1}")
+    missing = [c for c in ica.ch_names if c not in raw.ch_names]
+    if missing:
+        raise fail(f"ica: the recording lacks the ICA's channels {', '.join(missing[:5])}")
+    ica.exclude = list(exclude)
+    ica.apply(raw, exclude=exclude, verbose=False)
+    logger.info("ica: removed %d of %d components", len(exclude), ica.n_components_)
+    return raw, {
+        "excluded": exclude,
+        "n_excluded": len(exclude),
+        "n_kept": int(ica.n_components_ - len(exclude)),
+    }
+
+
+def ica_stage(
+    raw: mne.io.BaseRaw, params: Mapping, keep: dict | None = None
+) -> tuple[mne.io.BaseRaw, dict]:
+    """The whole ICA stage: fit, ICLabel, dipoles, selection and removal, with ``params`` the
+    ``ica`` section of the config; ``keep["ica"]`` receives the fitted ICA when given."""
+    fit_keys = (
+        "method",
+        "extended",
+        "ortho",
+        "n_components",
+        "highpass_hz",
+        "decim",
+        "max_iter",
+        "random_state",
+    )
+    ica, fit = fit_ica(raw, **{k: params[k] for k in fit_keys})
+    ica, labels = label_components(
+        raw,
+        ica,
+        brain_threshold=params["brain_threshold"],
+        highpass_hz=params["highpass_hz"],
+        torch_threads=params["torch_threads"],
+    )
+    ica, dipoles = fit_component_dipoles(raw, ica, rv_threshold=params["rv_threshold"])
+    exclude, removed = select_components(labels, dipoles)
+    raw, applied = apply_ica(raw, ica, exclude=exclude)
+    if keep is not None:
+        keep["ica"] = ica
+    components = [
+        {**comp, "residual_variance": dipoles["residual_variance"][comp["component"]]}
+        for comp in labels["components"]
+    ]
+    findings = {
+        **fit,
+        "brain_threshold": labels["brain_threshold"],
+        "rv_threshold": dipoles["rv_threshold"],
+        "components": components,
+        "removed": removed,
+        **applied,
+    }
+    return raw, findings

@@ -1,0 +1,189 @@
+"""The stage registry: the stages in the order they run, their defaults, and
+:func:`run_stages`, which runs them all on one recording.
+
+Each stage is a plain function in its own module that takes a preloaded :class:`mne.io.Raw` and
+keyword parameters whose defaults are the study's, changes the recording in place, and returns
+``(raw, findings)``, where ``findings`` is a JSON-serialisable dict (plain floats, ints, strings,
+lists and dicts) of what the stage measured or decided. No stage reads or writes files.
+
+==============  ==========================================  =====================================
+stage           study (EEGLAB)                              here
+==============  ==========================================  =====================================
+filter          zero-phase band-pass 0.5-100 Hz             :func:`.filtering.filter_raw` (FIR)
+resample        1000 -> 250 Hz                              :func:`.filtering.resample_raw`
+line_noise      CleanLine (multitaper regression), 50 Hz    :func:`.line_noise.remove_line_noise`
+bad_channels    clean_rawdata flatline / channel / line     :func:`.bad_channels.find_bad_channels`
+                                                            (pyprep)
+asr             clean_rawdata burst criterion (ASR)         :func:`.asr.repair_bursts_asr`
+                                                            (meegkit)
+interpolate     spherical spline, average reference         :func:`.bad_channels.interpolate_and_`
+                                                            :func:`reference`
+ica             AMICA; ICLabel brain < 50 %; dipole RV      :mod:`.ica` (fit, ICLabel, dipoles,
+                > 15 %                                      selection, removal)
+==============  ==========================================  =====================================
+
+To add a stage: write a module with its function and its ``DEFAULTS`` section, add the section to
+:data:`DEFAULTS` and a step to :func:`run_stages` below, and regenerate ``default_config.toml``.
+
+Every problem with the input or a parameter raises :class:`ValueError` with one line that
+names the setting (``"asr.cutoff=0 must be > 0 ..."``) or what is wrong with the data.
+"""
+
+from __future__ import annotations
+
+import logging
+import resource
+import sys
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import mne
+
+from . import asr, bad_channels, filtering, ica, line_noise
+from .asr import repair_bursts_asr
+from .bad_channels import find_bad_channels, interpolate_and_reference
+from .common import MIN_DURATION_S, check_raw
+from .filtering import filter_raw, resample_raw
+from .ica import (
+    ICLABEL_CLASSES,
+    apply_ica,
+    fit_component_dipoles,
+    fit_ica,
+    ica_stage,
+    label_components,
+    select_components,
+)
+from .line_noise import remove_line_noise
+
+__all__ = [
+    "DEFAULTS",
+    "ICLABEL_CLASSES",
+    "MIN_DURATION_S",
+    "STAGE_ORDER",
+    "apply_ica",
+    "filter_raw",
+    "find_bad_channels",
+    "fit_component_dipoles",
+    "fit_ica",
+    "interpolate_and_reference",
+    "label_components",
+    "merge_config",
+    "remove_line_noise",
+    "repair_bursts_asr",
+    "resample_raw",
+    "run_stages",
+    "select_components",
+]
+
+logger = logging.getLogger(__name__)
+
+#: Every stage's parameters with the study's defaults (TOML-friendly: no None, lists not tuples),
+#: in the order the stages run.
+DEFAULTS: dict[str, dict[str, Any]] = {
+    "filter": filtering.DEFAULTS["filter"],
+    "resample": filtering.DEFAULTS["resample"],
+    "line_noise": line_noise.DEFAULTS["line_noise"],
+    "bad_channels": bad_channels.DEFAULTS["bad_channels"],
+    "asr": asr.DEFAULTS["asr"],
+    "interpolate": bad_channels.DEFAULTS["interpolate"],
+    "ica": ica.DEFAULTS["ica"],
+}
+
+#: Stage names in the order :func:`run_stages` runs them.
+STAGE_ORDER = tuple(DEFAULTS)
+
+
+def _peak_rss_reset() -> bool:
+    """Reset the kernel's peak-RSS mark of this process (Linux); False where unsupported."""
+    try:
+        with open("/proc/self/clear_refs", "w") as handle:
+            handle.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _peak_rss_mb() -> float:
+    """Peak resident set size (MB): VmHWM (Linux), else ru_maxrss."""
+    try:
+        with open("/proc/self/status") as handle:
+            for line in handle:
+                if line.startswith("VmHWM:"):
+                    return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return maxrss / (1024.0 * 1024.0) if sys.platform == "darwin" else maxrss / 1024.0
+
+
+def merge_config(config: Mapping | None) -> dict[str, dict[str, Any]]:
+    """:data:`DEFAULTS` overridden by ``config`` (``{stage: {param: value}}``).
+
+    Raises ValueError (:class:`analysis.preprocess.config.ConfigError`) for an unknown stage or
+    parameter.
+    """
+    from .config import merge_sections
+
+    return merge_sections(DEFAULTS, config, "config")
+
+
+def run_stages(
+    raw: mne.io.BaseRaw,
+    config: Mapping | None = None,
+    *,
+    callback: Callable[[str, dict], None] | None = None,
+    keep: dict | None = None,
+) -> tuple[mne.io.BaseRaw, dict[str, dict]]:
+    """Run every stage in order (filter, resample, line_noise, bad_channels, asr, interpolate,
+    ica) on ``raw``, in place.
+
+    Parameters
+    ----------
+    raw : mne.io.Raw
+        Preloaded recording (64 EEG channels with positions, volts).
+    config : dict | None
+        ``{stage: {parameter: value}}`` overriding :data:`DEFAULTS`; the ``ica`` stage covers
+        fitting, labelling, dipole fitting and removal.
+    callback : callable | None
+        Called as ``callback(stage, findings)`` after each stage (e.g. for progress).
+    keep : dict | None
+        When given, receives the objects behind the findings: ``keep["ica"]`` is the fitted
+        :class:`mne.preprocessing.ICA` with ``exclude`` set (for topographies in a report).
+
+    Returns
+    -------
+    raw : mne.io.Raw
+        The cleaned recording.
+    findings : dict
+        ``{stage: findings}``; each stage's findings also hold ``seconds`` (wall clock) and
+        ``peak_mb``: the process's peak resident set size (MB) during the stage (Linux: the
+        kernel's VmHWM, reset before each stage through ``/proc/self/clear_refs``; elsewhere
+        ``ru_maxrss``, the peak since the process started). It includes the recording and
+        everything else the process holds, not only the stage's own allocations.
+    """
+    params = merge_config(config)
+    check_raw(raw, "run_stages", positions=True)
+    steps: list[tuple[str, Callable[[mne.io.BaseRaw], tuple[mne.io.BaseRaw, dict]]]] = [
+        ("filter", lambda r: filter_raw(r, **params["filter"])),
+        ("resample", lambda r: resample_raw(r, **params["resample"])),
+        ("line_noise", lambda r: remove_line_noise(r, **params["line_noise"])),
+        ("bad_channels", lambda r: find_bad_channels(r, **params["bad_channels"])),
+        ("asr", lambda r: repair_bursts_asr(r, **params["asr"])),
+        ("interpolate", lambda r: interpolate_and_reference(r, **params["interpolate"])),
+        ("ica", lambda r: ica_stage(r, params["ica"], keep)),
+    ]
+    findings: dict[str, dict] = {}
+    for name, step in steps:
+        reset = _peak_rss_reset()
+        started = time.perf_counter()
+        raw, found = step(raw)
+        found = dict(found)
+        found["seconds"] = round(time.perf_counter() - started, 3)
+        found["peak_mb"] = round(_peak_rss_mb(), 1)
+        found["peak_mb_method"] = "VmHWM (reset per stage)" if reset else "ru_maxrss (process)"
+        findings[name] = found
+        logger.info("%s: %.2f s, peak %.0f MB", name, found["seconds"], found["peak_mb"])
+        if callback is not None:
+            callback(name, found)
+    return raw, findings
