@@ -40,6 +40,8 @@ from cogdata.dataset import frame_on_display
 from cogdata.errors import DatasetError, StreamNotAvailable
 from cogdata.layout import DISPLAY_SIZE, EVENT_BRAKE_ONSET, SEMANTIC_CLASSES
 
+from ..checks import check_number
+
 logger = logging.getLogger(__name__)
 
 #: The epoching defaults (``cogreward erp`` / ``labels`` options of the same names).
@@ -120,10 +122,8 @@ def gaze_on_lead(
     StreamNotAvailable
         When the recording has no gaze stream or no frames.
     """
-    if not (0.0 <= min_on_fraction <= 1.0):
-        raise ValueError(f"min_on_fraction={min_on_fraction} must be in [0, 1]")
-    if aoi_margin_px < 0:
-        raise ValueError(f"aoi_margin_px={aoi_margin_px} must be >= 0 (display pixels)")
+    check_number("min_on_fraction", min_on_fraction, low=0.0, high=1.0)
+    check_number("aoi_margin_px", aoi_margin_px, low=0.0, hint=" (display pixels)")
     gaze = rec.gaze()
     frames = rec.frames()
     frame_times = rec.frame_times()

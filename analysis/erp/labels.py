@@ -36,6 +36,8 @@ import mne
 import numpy as np
 import pandas as pd
 
+from ..checks import check_choice, check_number
+
 DEFAULTS: dict = {
     "channels": ["Pz", "CPz", "POz", "P1", "P2", "CP1", "CP2"],
     "detrend": "linear",
@@ -73,12 +75,9 @@ def check_rule(rule: Mapping) -> dict:
         out["channels"] = [c.strip() for c in out["channels"].split(",") if c.strip()]
     if not out["channels"]:
         raise ValueError("label channels: name at least one channel")
-    if out["detrend"] not in ("linear", "none"):
-        raise ValueError(f"detrend={out['detrend']!r}: use 'linear' or 'none'")
-    if int(out["moving_average"]) < 1:
-        raise ValueError(f"moving_average={out['moving_average']} must be >= 1 sample")
-    if out["measure"] not in MEASURES:
-        raise ValueError(f"measure={out['measure']!r}: use one of {', '.join(MEASURES)}")
+    check_choice("detrend", out["detrend"], ("linear", "none"))
+    check_number("moving_average", out["moving_average"], low=1, integer=True, hint=" (samples)")
+    check_choice("measure", out["measure"], MEASURES)
     w = [float(v) for v in out["window_s"]]
     if len(w) != 2 or w[0] >= w[1]:
         raise ValueError(f"window_s={out['window_s']} must be [start, stop] with start < stop (s)")
