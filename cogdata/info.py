@@ -27,11 +27,13 @@ def summarize(ds: Dataset) -> pd.DataFrame:
         ]
         n_trials = 0
         n_responses = 0
+        event_types: dict[str, int] = {}
         if rec.has("events"):
             ev = rec.events()
             if "trial_type" in ev:
                 n_trials = int((ev["trial_type"].isin(["brake_onset", "turn_onset"])).sum())
                 n_responses = int((ev["trial_type"] == "response").sum())
+                event_types = ev["trial_type"].astype(str).value_counts().sort_index().to_dict()
             else:
                 n_trials = len(ev)
         duration = None
@@ -49,6 +51,8 @@ def summarize(ds: Dataset) -> pd.DataFrame:
                 "duration_s": duration,
                 "n_trials": n_trials,
                 "n_responses": n_responses,
+                "n_events": sum(event_types.values()),
+                "event_types": event_types,
                 "streams": ",".join(s for s in ("gaze", "vehicle", "frames") if rec.has(s)),
                 "size_mb": _size(files) / 1e6,
             }
@@ -58,15 +62,24 @@ def summarize(ds: Dataset) -> pd.DataFrame:
 
 def format_summary(ds: Dataset) -> str:
     """Human-readable summary: subjects, tasks, durations, trial counts and disk size."""
+    from .validation import declared_layout
+
     table = summarize(ds)
     total = _size(Path(ds.root).rglob("*")) / 1e6
+    layout = declared_layout(ds.description)
+    counts: dict[str, int] = {}
+    for types in table.get("event_types", []):
+        for name, n in types.items():
+            counts[name] = counts.get(name, 0) + int(n)
     lines = [
         f"dataset   {ds.description.get('Name', '?')}  ({ds.root})",
         f"BIDS      {ds.description.get('BIDSVersion', '?')}",
+        f"layout    {'the study layout (declared)' if layout == 'study' else 'plain BIDS EEG'}",
         f"subjects  {len(ds.subjects)}: {', '.join(ds.subjects)}",
         f"tasks     {', '.join(ds.tasks)}",
         f"recordings {len(ds)}, {table['duration_s'].sum() / 60:.1f} min of EEG, "
         f"{int(table['n_trials'].sum())} trials, {total:.1f} MB on disk",
+        "events    " + (", ".join(f"{k} {v}" for k, v in sorted(counts.items())) or "none"),
         "",
     ]
     if len(table):

@@ -9,6 +9,13 @@ from __future__ import annotations
 #: BIDS version the written datasets declare.
 BIDS_VERSION = "1.10.0"
 
+#: Key of ``dataset_description.json`` by which a dataset declares the study's layout (events
+#: with trials and reaction times, gaze and vehicle physio, scene frames); value
+#: :data:`STUDY_LAYOUT`. Without it a dataset is validated as plain BIDS EEG.
+LAYOUT_KEY = "CognitiveRewardLayout"
+STUDY_LAYOUT = "study"
+LAYOUTS = ("bids", "study")
+
 #: Tasks of the study (BIDS ``task`` entity).
 TASKS = ("emergencybraking", "leftturn")
 #: Lighting conditions (BIDS ``acq`` entity).

@@ -1,9 +1,21 @@
-"""Check a dataset: schemas, and the consistency of every stream on the shared clock.
+"""Check a dataset in two levels: plain BIDS EEG, and the study's layout on top.
 
 :func:`validate` returns one :class:`Problem` per problem found (file + what to fix); an empty
-list means the dataset is valid. It never raises for a broken dataset. The official BIDS
-validator (``npx bids-validator``) checks the BIDS part independently; this adds what BIDS
-does not know: the physio columns, the scene frames and the one clock.
+list means the dataset is valid. It never raises for a broken dataset.
+
+- ``layout="bids"``: what the official BIDS validator checks for the files the toolkit reads
+  (``dataset_description.json``, participants, scans, EEG sidecar and channels, events with
+  onset and duration, safe entity labels) plus the loader's own consistency checks (the EEG
+  reads, sample count vs. declared duration, no NaN, events and streams inside the recording,
+  ``sample`` column vs. onset, frames vs. their index). A valid BIDS EEG dataset passes.
+- ``layout="study"``: the study's rules as well: events rows are ``brake_onset`` /
+  ``response`` / ``turn_onset`` with a ``trial`` number, ``scans.tsv`` names control mode and
+  lighting, the gaze and vehicle physio columns follow their schemas, every recording has gaze,
+  vehicle and frames, BIDS 1.10 or newer.
+- ``layout=None`` (default): the study layout when ``dataset_description.json`` declares it
+  (``"CognitiveRewardLayout": "study"``, written by the simulator), plain BIDS otherwise.
+
+The official validator (``npx bids-validator``) checks the BIDS part independently.
 """
 
 from __future__ import annotations
@@ -19,6 +31,7 @@ import pandas as pd
 from . import io
 from .dataset import Dataset, Recording
 from .errors import DatasetError
+from .layout import LAYOUT_KEY, LAYOUTS, STUDY_LAYOUT
 from .schemas_io import check_json, check_table
 
 logger = logging.getLogger("cogdata")
@@ -136,8 +149,11 @@ def _check_timestamps(col: _Collector, path: Path, df: pd.DataFrame, meta: dict,
         )
 
 
-def _check_eeg(col: _Collector, rec: Recording, *, read_signals: bool) -> float | None:
-    """Check the EEG of one recording; return its duration in s (or None if unreadable)."""
+def _check_eeg(
+    col: _Collector, rec: Recording, *, read_signals: bool
+) -> tuple[float | None, float | None]:
+    """Check the EEG of one recording; return its duration in s and its sampling rate in Hz
+    (None, None when unreadable)."""
     root = rec.root
     sidecar_path = rec.key.sidecar_path(root, "eeg", ".json")
     if sidecar_path.exists():
@@ -151,12 +167,12 @@ def _check_eeg(col: _Collector, rec: Recording, *, read_signals: bool) -> float 
         data_file = rec.eeg_file.with_suffix(".eeg")
         if data_file.exists() and data_file.stat().st_size == 0:
             col.add(data_file, "is empty (no samples): re-export the recording")
-            return None
+            return None, None
     try:
         raw = rec.eeg()
     except DatasetError as exc:
         col.add(exc.path or rec.eeg_file, exc.message)
-        return None
+        return None, None
     n_ch = len(raw.ch_names)
     if rec.eeg_file.suffix == ".vhdr":
         data_file = rec.eeg_file.with_suffix(".eeg")
@@ -170,7 +186,7 @@ def _check_eeg(col: _Collector, rec: Recording, *, read_signals: bool) -> float 
             )
     if raw.n_times < 2:
         col.add(rec.eeg_file, "is empty (no samples): re-export the recording")
-        return None
+        return None, None
     if read_signals:
         chunk = int(raw.info["sfreq"] * 60)
         for start in range(0, raw.n_times, chunk):
@@ -186,25 +202,79 @@ def _check_eeg(col: _Collector, rec: Recording, *, read_signals: bool) -> float 
                     "fill or cut them before writing",
                 )
                 break
-    return float(raw.times[-1] + 1.0 / raw.info["sfreq"])
+    sfreq = float(raw.info["sfreq"])
+    return float(raw.times[-1] + 1.0 / sfreq), sfreq
 
 
-def _check_recording(col: _Collector, rec: Recording, *, read_signals: bool) -> None:
+def _check_events_bids(col: _Collector, path: Path, ev: pd.DataFrame) -> None:
+    """BIDS rules for ``events.tsv``: numeric onsets (no n/a), durations numeric or n/a."""
+    onset = pd.to_numeric(ev["onset"], errors="coerce")
+    if onset.isna().any():
+        row = int(np.flatnonzero(onset.isna().to_numpy())[0])
+        col.add(path, f"onset of row {row + 1} is not a number ({ev['onset'].iloc[row]!r}): "
+                "BIDS onsets are seconds from the first sample")  # fmt: skip
+    dur = ev["duration"]
+    bad = dur.notna() & pd.to_numeric(dur, errors="coerce").isna()
+    if bad.any():
+        row = int(np.flatnonzero(bad.to_numpy())[0])
+        col.add(path, f"duration of row {row + 1} is {dur.iloc[row]!r}: write seconds or n/a")
+
+
+def _check_events_clock(col: _Collector, path: Path, ev: pd.DataFrame,
+                        duration: float | None, sfreq: float | None) -> None:  # fmt: skip
+    """Loader consistency: events inside the recording, ``sample`` matching ``onset``."""
+    if duration is None or not len(ev):
+        return
+    onset = pd.to_numeric(ev["onset"], errors="coerce")
+    dur = pd.to_numeric(ev["duration"], errors="coerce").fillna(0)
+    late = onset + dur > duration
+    if late.any():
+        col.add(
+            path,
+            f"{int(late.sum())} event(s) end after the recording ({duration:.3f} s; "
+            f"first at {float(onset[late].iloc[0]):.3f} s): fix the onsets",
+        )
+    if sfreq and "sample" in ev:
+        sample = pd.to_numeric(ev["sample"], errors="coerce")
+        off = (sample - onset * sfreq).abs() > 1.0
+        if off.any():
+            row = int(np.flatnonzero(off.to_numpy())[0])
+            col.add(
+                path,
+                f"row {row + 1}: sample {sample.iloc[row]:g} does not match onset "
+                f"{onset.iloc[row]:.4f} s x {sfreq:g} Hz: onset and sample must name the same "
+                "EEG sample (onset = sample / SamplingFrequency)",
+            )
+
+
+def _check_recording(col: _Collector, rec: Recording, *, read_signals: bool,
+                     study: bool) -> None:  # fmt: skip
     root = rec.root
-    duration = _check_eeg(col, rec, read_signals=read_signals)
+    duration, sfreq = _check_eeg(col, rec, read_signals=read_signals)
     # events
     ev_path = rec.key.sidecar_path(root, "events", ".tsv")
     if ev_path.exists():
-        ev = col.schema_tsv(ev_path, "events", required=("onset", "duration"))
-        if ev is not None and duration is not None and len(ev):
-            onset = pd.to_numeric(ev["onset"], errors="coerce")
-            dur = pd.to_numeric(ev["duration"], errors="coerce").fillna(0)
-            late = onset + dur > duration
-            if late.any():
+        if study:
+            ev = col.schema_tsv(ev_path, "events", required=("onset", "duration"))
+        else:
+            try:
+                ev = io.read_tsv(ev_path, required=("onset", "duration"))
+            except DatasetError as exc:
+                col.add(ev_path, exc.message)
+                ev = None
+        if ev is not None:
+            _check_events_bids(col, ev_path, ev)
+            _check_events_clock(col, ev_path, ev, duration, sfreq)
+    elif study:
+        col.add(ev_path, "missing: the study layout needs the trials' events (brake_onset, "
+                "response) of every recording")  # fmt: skip
+    if study:
+        for stream in ("gaze", "vehicle", "frames"):
+            if not rec.has(stream):
                 col.add(
-                    ev_path,
-                    f"{int(late.sum())} event(s) end after the recording ({duration:.3f} s; "
-                    f"first at {float(onset[late].iloc[0]):.3f} s): fix the onsets",
+                    rec.eeg_file,
+                    f"{rec.key.label} has no {stream} stream, which the study layout records "
+                    "for every session: add it, or validate with --layout bids",
                 )
     # gaze and vehicle physio
     for what, tsv, sidecar_schema, samples_schema in (
@@ -214,7 +284,16 @@ def _check_recording(col: _Collector, rec: Recording, *, read_signals: bool) -> 
         json_path = tsv.with_name(tsv.name.replace(".tsv.gz", ".json"))
         if not tsv.exists() and not json_path.exists():
             continue
-        meta = col.schema_json(json_path, sidecar_schema) if json_path.exists() else None
+        if not json_path.exists():
+            meta = None
+        elif study:
+            meta = col.schema_json(json_path, sidecar_schema)
+        else:
+            try:
+                meta = io.read_json(json_path)
+            except DatasetError as exc:
+                col.add(json_path, exc.message)
+                continue
         if meta is None:
             if not json_path.exists():
                 col.add(json_path, f"missing: the {what} physio file needs its JSON sidecar")
@@ -224,8 +303,9 @@ def _check_recording(col: _Collector, rec: Recording, *, read_signals: bool) -> 
         except DatasetError as exc:
             col.add(exc.path, exc.message)
             continue
-        for msg in check_table(df, samples_schema):
-            col.add(tsv, f"{what}: {msg}")
+        if study:
+            for msg in check_table(df, samples_schema):
+                col.add(tsv, f"{what}: {msg}")
         _check_timestamps(col, tsv, df, meta, duration, what)
     # frames
     npy = rec.key.frames_path(root)
@@ -258,8 +338,18 @@ def _check_recording(col: _Collector, rec: Recording, *, read_signals: bool) -> 
                 )
 
 
+def declared_layout(description: dict) -> str:
+    """The layout a dataset declares in ``dataset_description.json``: ``"study"`` when it has
+    ``"CognitiveRewardLayout": "study"``, ``"bids"`` otherwise."""
+    return STUDY_LAYOUT if description.get(LAYOUT_KEY) == STUDY_LAYOUT else "bids"
+
+
 def validate(
-    root: str | Path, *, read_signals: bool = True, progress: bool = False
+    root: str | Path,
+    *,
+    layout: str | None = None,
+    read_signals: bool = True,
+    progress: bool = False,
 ) -> list[Problem]:
     """Validate the dataset at ``root``; return the problems found (empty when valid).
 
@@ -267,11 +357,16 @@ def validate(
     ----------
     root : path-like
         Dataset root.
+    layout : "bids" | "study" | None
+        Which rules apply: plain BIDS EEG plus the loader's consistency checks, or the study
+        layout on top; None takes the layout the dataset declares (see :func:`declared_layout`).
     read_signals : bool
         Also read every EEG sample (to find NaNs); slower.
     progress : bool
         Show a progress bar over recordings.
     """
+    if layout is not None and layout not in LAYOUTS:
+        raise ValueError(f"layout {layout!r}: choose one of {', '.join(LAYOUTS)}")
     root = Path(root)
     col = _Collector(root)
     if not root.is_dir():
@@ -282,6 +377,7 @@ def validate(
         col.add(desc, "missing: a BIDS dataset root needs dataset_description.json")
         return col.problems
     description = col.schema_json(desc, "dataset_description") or {}
+    study = (layout or declared_layout(description)) == STUDY_LAYOUT
     _check_names(root, col)
     try:
         ds = Dataset(root)
@@ -292,20 +388,34 @@ def validate(
         col.add(root, "holds no EEG recordings (sub-*/eeg/*_eeg.*): nothing to validate")
     participants = root / "participants.tsv"
     if participants.exists():
-        table = col.schema_tsv(participants, "participants", required=("participant_id",))
+        if study:
+            table = col.schema_tsv(participants, "participants", required=("participant_id",))
+        else:
+            try:
+                table = io.read_tsv(participants, required=("participant_id",))
+            except DatasetError as exc:
+                col.add(participants, exc.message)
+                table = None
+            if table is not None:
+                ids = table["participant_id"].astype(str)
+                bad = ~ids.str.fullmatch(r"sub-[A-Za-z0-9]+")
+                if bad.any():
+                    col.add(participants, f"participant_id {ids[bad].iloc[0]!r} is not "
+                            "sub-<alphanumeric label>: fix the row")  # fmt: skip
         if table is not None:
             listed = {str(p).removeprefix("sub-") for p in table["participant_id"]}
             for s in sorted(set(ds.subjects) - listed):
                 col.add(participants, f"sub-{s} has data but no row: add it")
-    full_layout = any(r.has("gaze") or r.has("vehicle") or r.has("frames") for r in ds)
+    has_gaze = any(r.has("gaze") for r in ds)
     version = str(description.get("BIDSVersion", ""))
-    if full_layout and re.match(r"^1\.[0-9]\.", version):
+    if (has_gaze or study) and re.match(r"^1\.[0-9]\.", version):
         col.add(desc, f"BIDSVersion {version}: eye-tracking physio needs BIDS 1.10 or newer")
     for sub in ds.subjects:
         scans = root / f"sub-{sub}" / f"sub-{sub}_scans.tsv"
         if scans.exists():
-            df = col.schema_tsv(scans, "scans", required=("filename",)) if full_layout else None
-            if df is None and not full_layout:
+            if study:
+                col.schema_tsv(scans, "scans", required=("filename",))
+            else:
                 try:
                     io.read_tsv(scans, required=("filename",))
                 except DatasetError as exc:
@@ -316,5 +426,5 @@ def validate(
 
         recordings = tqdm(recordings, desc="validate", unit="rec")
     for rec in recordings:
-        _check_recording(col, rec, read_signals=read_signals)
+        _check_recording(col, rec, read_signals=read_signals, study=study)
     return col.problems

@@ -25,7 +25,9 @@ from .layout import (
     DISPLAY_SIZE,
     EVENT_TYPES,
     GAZE_SFREQ,
+    LAYOUT_KEY,
     SEMANTIC_CLASSES,
+    STUDY_LAYOUT,
 )
 from .schemas_io import column_descriptions
 
@@ -242,6 +244,7 @@ def write_dataset_files(
         "DatasetType": "raw",
         "License": "CC0",
         "Authors": authors or ["cognitive-reward simulator"],
+        LAYOUT_KEY: STUDY_LAYOUT,
     }
     if generated_by:
         description["GeneratedBy"] = generated_by

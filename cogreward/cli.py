@@ -37,13 +37,25 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_validate(args: argparse.Namespace) -> int:
     from cogdata.validation import validate
 
-    problems = validate(args.root, read_signals=not args.quick, progress=not args.quiet)
+    from cogdata import io
+    from cogdata.validation import declared_layout
+
+    layout = args.layout
+    if layout is None:
+        try:
+            layout = declared_layout(io.read_json(Path(args.root) / "dataset_description.json"))
+        except DatasetError:
+            layout = "bids"  # validate() reports the missing or broken file
+    problems = validate(
+        args.root, layout=layout, read_signals=not args.quick, progress=not args.quiet
+    )
+    rules = "the study layout" if layout == "study" else "plain BIDS EEG"
     for problem in problems:
         print(f"{args.root}/{problem}", file=sys.stdout)
     if problems:
-        print(f"{len(problems)} problem(s) in {args.root}", file=sys.stderr)
+        print(f"{len(problems)} problem(s) in {args.root} (checked as {rules})", file=sys.stderr)
         return 1
-    print(f"{args.root}: valid")
+    print(f"{args.root}: valid ({rules})")
     return 0
 
 
@@ -117,11 +129,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "validate",
         help="check a dataset (schemas, streams, one clock)",
-        description="Validate a dataset: schemas of every sidecar and table, sample counts, "
-        "monotonic timestamps, events and streams inside the recording, frames vs index, safe "
-        "entity labels. Exit 0 when valid, 1 with one line per problem otherwise.",
+        description="Validate a dataset in two levels. Plain BIDS EEG: dataset description, "
+        "participants, scans, EEG sidecars and channels, events (onset, duration), safe entity "
+        "labels, and the loader's consistency checks (sample counts, NaNs, events and streams "
+        "inside the recording, frames vs index). The study layout adds its rules (events "
+        "brake_onset/response with trial numbers, gaze and vehicle physio schemas, scene "
+        "frames) when dataset_description.json declares \"CognitiveRewardLayout\": \"study\" "
+        "(the simulator writes it) or with --layout study. Exit 0 when valid, 1 with one line "
+        "per problem otherwise.",
     )
     p.add_argument("root", type=Path, help="dataset root")
+    p.add_argument(
+        "--layout", choices=("bids", "study"), default=None,
+        help="rules to apply (default: the layout the dataset declares, else bids)",
+    )  # fmt: skip
     p.add_argument("--quick", action="store_true", help="do not read every EEG sample")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_validate)
