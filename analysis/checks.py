@@ -60,3 +60,40 @@ def one_line(exc: BaseException) -> str:
     """The first line of an exception's message (its type name when the message is empty)."""
     text = str(exc).strip().splitlines()
     return text[0] if text else type(exc).__name__
+
+
+def nearest_standard_channels(info, wanted=("Cz", "Pz")) -> list[str]:
+    """``wanted`` (10-05 names) where the recording has them, else for each the EEG channel
+    whose direction from the montage's centre is nearest to the name's standard position
+    (MNE's ``colin27_1005`` template), e.g. ``EEG 031`` for Cz in a Neuromag 60-channel cap.
+    Channels without positions are never chosen; names already taken are not repeated.
+    """
+    import mne
+
+    eeg = [info["ch_names"][i] for i in mne.pick_types(info, eeg=True, exclude=())]
+    if all(ch in eeg for ch in wanted):
+        return list(wanted)
+    pos = np.array([info["chs"][info["ch_names"].index(ch)]["loc"][:3] for ch in eeg])
+    has_pos = np.all(np.isfinite(pos), axis=1) & ~np.all(pos == 0, axis=1)
+    if not has_pos.any():
+        raise fail(
+            f"channels {', '.join(wanted)} are not in the recording and its EEG channels have "
+            "no positions to find the nearest: name the channels"
+        )
+    template = mne.channels.make_standard_montage("colin27_1005").get_positions()["ch_pos"]
+    ref = np.array(list(template.values()))
+    unit = pos - pos[has_pos].mean(axis=0)
+    unit /= np.linalg.norm(unit, axis=1, keepdims=True) + 1e-12
+    out: list[str] = []
+    for ch in wanted:
+        if ch in eeg:
+            out.append(ch)
+            continue
+        target = template[ch] - ref.mean(axis=0)
+        target /= np.linalg.norm(target) + 1e-12
+        score = np.where(has_pos, unit @ target, -np.inf)
+        for k in np.argsort(-score):
+            if eeg[k] not in out:
+                out.append(eeg[k])
+                break
+    return out

@@ -40,7 +40,10 @@ def _add_epoch_options(p: argparse.ArgumentParser) -> None:
         "band-passed only (a quick look, not the study's cleaning)",
     )
     g.add_argument(
-        "--event", default=EPOCH_DEFAULTS["event"], help="trial_type to epoch (default brake_onset)"
+        "--event",
+        default=EPOCH_DEFAULTS["event"],
+        help="trial_type(s) to epoch, with MNE's tag semantics: 'auditory' selects "
+        "auditory/left and auditory/right; a list: 'auditory,visual' (default brake_onset)",
     )
     g.add_argument("--tmin", type=float, default=EPOCH_DEFAULTS["tmin"], help="epoch start (s)")
     g.add_argument("--tmax", type=float, default=EPOCH_DEFAULTS["tmax"], help="epoch end (s)")
@@ -198,26 +201,35 @@ def add_parsers(sub) -> None:
     p = sub.add_parser(
         "erp",
         help="ERPs, cluster permutation tests, latency vs RT, figures (derivatives/erp)",
-        description="Epoch the cleaned recordings around brake onsets (gaze and artifact "
-        "checks), average per subject and condition, test active vs passive with cluster "
-        "permutation tests (per channel, spatio-temporal, and paired at the group level), "
-        "correlate P3 peak latency with reaction time, and write stats.json, trials.tsv, "
-        "figures and provenance under derivatives/erp/.",
+        description="Epoch the cleaned recordings around an event (brake onsets by default; "
+        "any event type with --event; gaze and artifact checks), average per subject and "
+        "condition, test the two conditions (active vs passive, or two event types such as "
+        "--conditions auditory,visual) with cluster permutation tests (per channel, "
+        "spatio-temporal, and paired at the group level), correlate P3 peak latency with "
+        "reaction time, and write stats.json, trials.tsv, figures and provenance under "
+        "derivatives/erp/. Steps without their data (gaze, reaction times) are skipped with "
+        "one line each; stats.json lists what ran under 'steps'.",
     )
     p.add_argument("root", type=Path, help="dataset root")
     p.add_argument(
-        "--channels", type=_names, default=["Cz", "Pz"], help="channels of interest (default Cz,Pz)"
+        "--channels",
+        type=_names,
+        default=None,
+        help="channels of interest by name, e.g. 'Cz,Pz' or 'EEG 021,EEG 031' (default Cz,Pz, "
+        "or the channels nearest to them in another montage)",
     )
     p.add_argument(
         "--condition-column",
-        default="control",
-        help="metadata column that holds the conditions (default control)",
+        default=None,
+        help="metadata column that holds the conditions (default control; without it, "
+        "conditions that match event types compare those event types)",
     )
     p.add_argument(
         "--conditions",
         type=_names,
         default=["active", "passive"],
-        help="the two conditions to compare (default active,passive)",
+        help="the two conditions to compare: levels of --condition-column, or event types "
+        "with MNE's tag semantics, e.g. auditory,visual (default active,passive)",
     )
     p.add_argument("--n-permutations", type=int, default=10000, help="permutations (10000)")
     p.add_argument("--seed", type=int, default=0, help="permutation seed (default 0)")

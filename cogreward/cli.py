@@ -35,10 +35,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    from cogdata.validation import validate
-
     from cogdata import io
-    from cogdata.validation import declared_layout
+    from cogdata.validation import declared_layout, validate
 
     layout = args.layout
     if layout is None:
@@ -134,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
         "labels, and the loader's consistency checks (sample counts, NaNs, events and streams "
         "inside the recording, frames vs index). The study layout adds its rules (events "
         "brake_onset/response with trial numbers, gaze and vehicle physio schemas, scene "
-        "frames) when dataset_description.json declares \"CognitiveRewardLayout\": \"study\" "
+        'frames) when dataset_description.json declares "CognitiveRewardLayout": "study" '
         "(the simulator writes it) or with --layout study. Exit 0 when valid, 1 with one line "
         "per problem otherwise.",
     )

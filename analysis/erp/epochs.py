@@ -62,6 +62,31 @@ DROP_REASONS = ("gaze", "artifact", "edge")
 ENTITY_COLUMNS = ("subject", "task", "acq", "run", "control", "lighting")
 
 
+def event_selectors(event: str | Sequence[str]) -> list[str]:
+    """``"auditory,visual"`` or ``["auditory", "visual"]`` -> ``["auditory", "visual"]``."""
+    items = event.split(",") if isinstance(event, str) else list(event)
+    out = [str(e).strip() for e in items if str(e).strip()]
+    if not out:
+        raise ValueError("--event: name at least one event type")
+    return out
+
+
+def match_events(trial_types: Sequence[str], selectors: str | Sequence[str]) -> np.ndarray:
+    """Which ``trial_types`` the selectors pick, with MNE's tag semantics.
+
+    An event type is a ``/``-separated list of tags (``auditory/left``); a selector picks it
+    when the selector is the whole name or all the selector's tags are among the name's
+    (``auditory`` picks ``auditory/left`` and ``auditory/right``, ``left`` picks
+    ``auditory/left`` and ``visual/left``), as ``epochs["auditory"]`` does in MNE.
+    """
+    names = [str(t) for t in trial_types]
+    mask = np.zeros(len(names), dtype=bool)
+    for selector in event_selectors(selectors):
+        wanted = set(selector.split("/"))
+        mask |= np.array([n == selector or wanted <= set(n.split("/")) for n in names], bool)
+    return mask
+
+
 def lead_boxes(
     frames: np.ndarray, *, lead_class: int = DEFAULTS["lead_class"], display=DISPLAY_SIZE
 ) -> np.ndarray:
@@ -206,8 +231,9 @@ def recording_epochs(
         The recording (its ``events.tsv`` gives the trials and their metadata).
     raw : mne.io.Raw | None
         The EEG to epoch; None loads it with :func:`load_raw` from ``source``.
-    event : str
-        ``trial_type`` of the events to epoch.
+    event : str | sequence of str
+        ``trial_type`` of the events to epoch: names or tags (:func:`match_events`), e.g.
+        ``"brake_onset"``, ``"auditory"`` or ``"auditory,visual"``.
     tmin, tmax : float
         Epoch window (s).
     baseline : (float, float) | None
@@ -230,7 +256,10 @@ def recording_epochs(
             rec.key.sidecar_path(rec.root, "events", ".tsv"),
             "has no trial_type column: name the events (or pass --event)",
         )
-    trials = events[events["trial_type"] == event].copy().reset_index(drop=True)
+    selected = match_events(events["trial_type"].astype(str), event)
+    trials = events[selected].copy().reset_index(drop=True)
+    trials["event_type"] = trials["trial_type"].astype(str)
+    label = ",".join(event_selectors(event))
     entities = {
         "subject": rec.subject, "task": rec.task, "acq": rec.key.acq or "n/a",
         "run": str(rec.key.run) if rec.key.run is not None else "n/a",
@@ -281,7 +310,7 @@ def recording_epochs(
     )
     metadata = metadata.reset_index(drop=True)
     epochs = mne.Epochs(
-        raw, mne_events, event_id={event: 1}, tmin=tmin, tmax=tmax,
+        raw, mne_events, event_id={label: 1}, tmin=tmin, tmax=tmax,
         baseline=tuple(baseline) if baseline is not None else None, picks="eeg",
         reject_by_annotation=True, metadata=metadata, preload=True, verbose=False,
         event_repeated="drop",
@@ -316,6 +345,7 @@ def dataset_epochs(
     ds = Dataset(root)
     recordings = ds.recordings(subject=list(subjects) if subjects else None, task=task)
     event = params.get("event", DEFAULTS["event"])
+    seen: set[str] = set()
     iterator = recordings
     if progress:
         from tqdm.auto import tqdm
@@ -323,8 +353,11 @@ def dataset_epochs(
         iterator = tqdm(recordings, desc="epochs", unit="recording")
     all_epochs, tables = [], []
     for rec in iterator:
-        events = rec.events()
-        if "trial_type" not in events.columns or not (events["trial_type"] == event).any():
+        events = rec.events() if rec.has("events") else pd.DataFrame()
+        if "trial_type" not in events.columns:
+            continue
+        seen |= set(events["trial_type"].astype(str))
+        if not match_events(events["trial_type"].astype(str), event).any():
             continue
         epochs, trials = recording_epochs(rec, **params)
         tables.append(trials)
@@ -332,8 +365,11 @@ def dataset_epochs(
             epochs.info["bads"] = []
             all_epochs.append(epochs)
     if not tables:
+        listed = ", ".join(sorted(seen)[:12]) or "none"
         raise DatasetError(
-            Path(root), f"no recording has {event!r} events: check the event name (--event)"
+            Path(root),
+            f"no recording has events matching {','.join(event_selectors(event))!r} (event "
+            f"types in the dataset: {listed}): check the event name (--event)",
         )
     table = pd.concat(tables, ignore_index=True)
     if not all_epochs:

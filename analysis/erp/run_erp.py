@@ -10,6 +10,9 @@ import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import mne
+import numpy as np
+
 from cogdata import io as cio
 from cogdata.provenance import provenance
 
@@ -17,12 +20,28 @@ from . import epochs as ep_mod
 from .outputs import TRIAL_KEYS, epoch_inputs, out_dir, trial_counts, write_description
 
 
+def _dataset_streams(root: Path, subjects, task) -> tuple[set[str], bool]:
+    """Event types of the dataset's recordings and whether any has gaze and frames."""
+    from cogdata import Dataset
+
+    ds = Dataset(root)
+    types: set[str] = set()
+    gaze = False
+    for rec in ds.recordings(subject=list(subjects) if subjects else None, task=task):
+        if rec.has("events"):
+            ev = rec.events()
+            if "trial_type" in ev:
+                types |= set(ev["trial_type"].astype(str))
+        gaze = gaze or (rec.has("gaze") and rec.has("frames"))
+    return types, gaze
+
+
 def run_erp(
     root: str | Path,
     *,
     epoch_params: Mapping | None = None,
-    channels: Sequence[str] = ("Cz", "Pz"),
-    condition_column: str = "control",
+    channels: Sequence[str] | None = None,
+    condition_column: str | None = None,
     conditions: Sequence[str] = ("active", "passive"),
     n_permutations: int = 10000,
     seed: int = 0,
@@ -35,9 +54,20 @@ def run_erp(
 ) -> dict:
     """Epoch, test and plot; write ``derivatives/erp/`` (stats.json, trials.tsv, figures/,
     provenance.json). Returns the stats dict (plus ``_summary_lines`` for the console).
+
+    Any paradigm: ``epoch_params["event"]`` selects events with MNE's tag semantics
+    (``"auditory"`` epochs ``auditory/left`` and ``auditory/right``; a list or
+    ``"auditory,visual"`` several). The two ``conditions`` are either levels of the metadata
+    column ``condition_column`` (the study: ``control`` = active / passive) or, when no column
+    is named and both match event types of the dataset, event types themselves (``auditory``
+    vs ``visual``; the trials get a ``condition`` column). ``channels`` None takes Cz and Pz,
+    or the channels nearest to their standard positions in another montage. Without gaze
+    streams the gaze check is skipped, without reaction times the latency-RT step; each with
+    one line, and ``stats["steps"]`` records what ran.
     """
     import matplotlib.pyplot as plt
 
+    from ..checks import nearest_standard_channels
     from .figures import erp_figures, save_figures
     from .stats import erp_statistics, write_stats
 
@@ -48,16 +78,69 @@ def run_erp(
         raise ValueError(
             f"--latency-window {list(latency_window)}: give start,stop with start<stop"
         )
+    conditions = [str(c) for c in conditions]
     if len(conditions) != 2:
         raise ValueError(f"--conditions {list(conditions)}: give exactly two conditions")
+    notes: list[str] = []
+    steps: dict[str, str] = {}
+    types, has_gaze = _dataset_streams(root, subjects, task)
+    # conditions as event types: no column named and both conditions match event types
+    by_event = condition_column is None and all(
+        ep_mod.match_events(sorted(types), c).any() for c in conditions
+    )
+    if by_event:
+        if (
+            params.get("event") in (None, ep_mod.DEFAULTS["event"])
+            and not ep_mod.match_events(
+                sorted(types), params.get("event") or ep_mod.DEFAULTS["event"]
+            ).any()
+        ):
+            params["event"] = list(conditions)
+        condition_column = "condition"
+        conditions_from = "event types"
+    else:
+        condition_column = condition_column or "control"
+        conditions_from = f"metadata column {condition_column}"
+    params["event"] = params.get("event") or ep_mod.DEFAULTS["event"]
+    if params.get("gaze_check", True) and not has_gaze:
+        params["gaze_check"] = False
+        steps["gaze_check"] = "skipped: no recording has a gaze stream with scene frames"
+        notes.append(f"gaze check {steps['gaze_check']}")
+    elif params.get("gaze_check", True):
+        steps["gaze_check"] = "ran"
+    else:
+        steps["gaze_check"] = "skipped: turned off (--no-gaze-check)"
     epochs, trials = ep_mod.dataset_epochs(
         root, subjects=subjects, task=task, progress=progress, **params
     )
+    if epochs is not None and by_event:
+        md = epochs.metadata.copy()
+        labels = []
+        for event_type in md["event_type"].astype(str):
+            hits = [c for c in conditions if ep_mod.match_events([event_type], c).any()]
+            if len(hits) > 1:
+                raise ValueError(
+                    f"--conditions {','.join(conditions)}: event type {event_type!r} matches "
+                    "both; name conditions that do not overlap"
+                )
+            labels.append(hits[0] if hits else "n/a")
+        md["condition"] = labels
+        keep = md["condition"] != "n/a"
+        epochs = epochs[keep.to_numpy()]
+        with mne.utils.use_log_level("error"):
+            epochs.metadata = md[keep].reset_index(drop=True)
     if epochs is None:
         raise ValueError(
             f"{root}: no trial is kept after the gaze and artifact checks ({len(trials)} "
             "trials): nothing to analyse"
         )
+    if channels is None:
+        channels = nearest_standard_channels(epochs.info, ("Cz", "Pz"))
+        if list(channels) != ["Cz", "Pz"]:
+            notes.append(
+                f"channels: {', '.join(channels)} (nearest to Cz, Pz in this montage; "
+                "name others with --channels)"
+            )
     missing = [c for c in channels if c not in epochs.ch_names]
     if missing:
         raise ValueError(f"--channels: {missing} not in the recordings; pick from "
@@ -72,7 +155,11 @@ def run_erp(
         raise ValueError(f"--conditions: {absent} not found in column {condition_column!r} "
                          f"(levels: {', '.join(sorted(present))})")  # fmt: skip
     n_trials = trial_counts(trials)
-    extra = [c for c in ("lighting",) if c in md.columns and c != condition_column]
+    extra = [
+        c for c in ("lighting",)
+        if c in md.columns and c != condition_column
+        and md[c].astype(str).replace("n/a", np.nan).nunique() > 1
+    ]  # fmt: skip
     stats, table = erp_statistics(
         epochs, condition_column=condition_column, conditions=tuple(conditions),
         channels=tuple(channels), n_permutations=n_permutations, seed=seed, spatial=spatial,
@@ -96,6 +183,18 @@ def run_erp(
         plt.close(fig)
     stats["figures"] = {k: str(Path(v).relative_to(dest)) for k, v in fig_paths.items()}
     stats["epochs"] = params
+    stats["events"] = ep_mod.event_selectors(params["event"])
+    stats["conditions_from"] = conditions_from
+    lat = stats.get("latency_rt", {})
+    steps["latency_rt"] = f"skipped: {lat['skipped']}" if lat.get("skipped") else "ran"
+    if lat.get("skipped") and lat.get("n", 0) == 0:
+        notes.append(f"latency vs reaction time {steps['latency_rt']}")
+    paired = stats.get("paired_cluster_test", {})
+    steps["paired_cluster_test"] = (
+        f"skipped: {paired['skipped']}" if paired.get("skipped") else "ran"
+    )
+    steps["cluster_test"] = "ran"
+    stats["steps"] = steps
     write_stats(stats, dest / "stats.json")
     cio.write_tsv(dest / "trials.tsv", full)
     record = provenance(
@@ -103,7 +202,8 @@ def run_erp(
         inputs=epoch_inputs(root, trials, params["source"]),
         parameters={
             "epochs": params, "channels": list(channels), "condition_column": condition_column,
-            "conditions": list(conditions), "n_permutations": n_permutations,
+            "conditions": list(conditions), "conditions_from": conditions_from,
+            "n_permutations": n_permutations,
             "latency_window": list(latency_window), "spatial": spatial, "n_jobs": n_jobs,
         },
         seed=seed,
@@ -112,7 +212,7 @@ def run_erp(
     )  # fmt: skip
     record["outputs"] = {"stats": "stats.json", "trials": "trials.tsv", **stats["figures"]}
     cio.write_json(dest / "provenance.json", record)
-    stats["_summary_lines"] = _summary_lines(stats, dest)
+    stats["_summary_lines"] = notes + _summary_lines(stats, dest)
     return stats
 
 

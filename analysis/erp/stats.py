@@ -159,7 +159,8 @@ def erp_statistics(
 
     Runs :func:`cluster_test` (each channel of ``channels``, plus the spatio-temporal test
     over all channels when ``spatial``), :func:`paired_cluster_test` (at ``channels``;
-    ``skipped`` with one subject), :func:`latency_rt`, the grand-average P3 peaks, and the
+    ``skipped`` with one subject), :func:`latency_rt` (``skipped``, with the single-trial
+    latencies, when the metadata hold no reaction time), the grand-average P3 peaks, and the
     trial counts.
 
     Parameters
@@ -184,6 +185,13 @@ def erp_statistics(
         :func:`trial_table` with the single-trial latencies.
     """
     latency_kwargs = {"window": p3_window, **dict(latency_kwargs or {})}
+    md_all = _metadata(epochs, [])
+    rt_values = pd.to_numeric(md_all[rt_column], errors="coerce") if rt_column in md_all else None
+    no_rt = None
+    if rt_values is None:
+        no_rt = f"no {rt_column!r} column in the events (no reaction times)"
+    elif not rt_values.notna().any():
+        no_rt = f"no trial has a {rt_column!r} value (no reaction times)"
     common = dict(
         condition_column=condition_column,
         conditions=conditions,
@@ -215,12 +223,17 @@ def erp_statistics(
     if spatial:
         cluster["spatial"] = {k: v for k, v in tests[1].items() if k != "clusters"}
     paired = paired_cluster_test(epochs, channels=channels, subject_column=subject_column, **common)
-    latencies = peak_latencies(epochs, **latency_kwargs)
-    lat = latency_rt(
-        epochs, latencies=latencies, rt_column=rt_column, subject_column=subject_column,
-        n_permutations=n_permutations, seed=seed, **latency_kwargs,
-    )  # fmt: skip
-    latency_record = {**lat["pooled"], "subject_mean": lat["subject_mean"], **lat["method"]}
+    if no_rt is None:
+        latencies = peak_latencies(epochs, **latency_kwargs)
+        lat = latency_rt(
+            epochs, latencies=latencies, rt_column=rt_column, subject_column=subject_column,
+            n_permutations=n_permutations, seed=seed, **latency_kwargs,
+        )  # fmt: skip
+        latency_record = {**lat["pooled"], "subject_mean": lat["subject_mean"], **lat["method"]}
+    else:
+        latencies = None
+        latency_record = {"level": "trial", "n": 0, "r": None, "p": None, "p_perm": None,
+                          "skipped": no_rt}  # fmt: skip
     peaks = {}
     md = _metadata(epochs, [condition_column])
     for column in [condition_column, *extra_columns]:

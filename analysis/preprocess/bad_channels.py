@@ -20,13 +20,13 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "bad_channels": {
         "flatline_s": 5.0,
         "flat_ratio": 0.05,
-        "correlation": 0.8,
+        "correlation": 0.5,
         "correlation_max_bad": 0.4,
         "correlation_window_s": 5.0,
         "correlation_band_hz": [8.0, 45.0],
         "ransac_samples": 50,
         "ransac_fraction": 0.25,
-        "line_noise_sd": 4.0,
+        "line_noise_sd": 6.0,
         "deviation_sd": 5.0,
         "deviation_highpass_hz": 2.0,
         "bridged": True,
@@ -86,13 +86,13 @@ def find_bad_channels(
     *,
     flatline_s: float = 5.0,
     flat_ratio: float = 0.05,
-    correlation: float = 0.8,
+    correlation: float = 0.5,
     correlation_max_bad: float = 0.4,
     correlation_window_s: float = 5.0,
     correlation_band_hz: Iterable[float] = (8.0, 45.0),
     ransac_samples: int = 50,
     ransac_fraction: float = 0.25,
-    line_noise_sd: float = 4.0,
+    line_noise_sd: float = 6.0,
     deviation_sd: float = 5.0,
     deviation_highpass_hz: float = 2.0,
     bridged: bool = True,
@@ -118,7 +118,10 @@ def find_bad_channels(
     ``line_noise``
         clean_rawdata's LineNoiseCriterion: noise above 50 Hz relative to the signal below
         45 Hz, robust z-score above ``line_noise_sd`` (pyprep's ``find_bad_by_hfnoise`` uses the
-        same filter as clean_channels).
+        same filter as clean_channels). Threshold 6, not clean_rawdata's 4: scalp muscle
+        gives good temporal and frontal channels of a real recording z = 3-5 (MNE sample:
+        EEG 018/023/034 at 4.4-4.7, neighbour correlation 0.80-0.87), while channels with
+        electrode noise reach z > 40 (simulated noisy channels: 44-94).
     ``correlation``
         clean_rawdata's ChannelCriterion: correlation of each channel with its RANSAC
         reconstruction (``ransac_samples`` random subsets of ``ransac_fraction`` of the
@@ -131,7 +134,11 @@ def find_bad_channels(
         potentials (blinks and, in driving, more than one saccade a second) have steep
         gradients at the inferior-lateral and frontal channels that splines cannot predict:
         in 0.5-45 Hz the criterion flagged the good channels FT9/FT10 in 12 of 12 simulated
-        recordings, in 8-45 Hz in none, while broken channels still correlate far below 0.8.
+        recordings, in 8-45 Hz in none. In that band real EEG is less predictable from its
+        neighbours than broadband data (local beta, muscle), so clean_rawdata's 0.8, meant for
+        broadband data, flags good channels: on the MNE sample recording 5-10 of 59 good
+        channels (median correlation 0.61-0.71 at the frontal and lateral rim); the default is
+        0.5, which a broken channel (near 0) still fails by far.
     ``bridged``
         :func:`mne.preprocessing.compute_bridged_electrodes` (electrical distance) on the
         channels not yet bad. A bridged pair carries one signal, which belongs to one site;
@@ -149,7 +156,8 @@ def find_bad_channels(
     flat_ratio : float
         Robust amplitude, relative to the median channel's, below which a channel is flat.
     correlation : float
-        Lowest tolerated correlation with the RANSAC reconstruction, in (0, 1).
+        Lowest tolerated correlation with the RANSAC reconstruction (in
+        ``correlation_band_hz``), in (0, 1).
     correlation_max_bad : float
         Largest tolerated fraction of windows below ``correlation``, in (0, 1).
     correlation_window_s : float

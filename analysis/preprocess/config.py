@@ -19,7 +19,7 @@ from pathlib import Path
 #: Allowed ranges, (section, key) -> (low, high); None leaves a side open. Bounds are inclusive
 #: unless the key is listed in ``_EXCLUSIVE``.
 _POSITIVE = [
-    ("filter", "l_freq"), ("filter", "h_freq"), ("resample", "sfreq"), ("line_noise", "freqs"),
+    ("filter", "l_freq"), ("filter", "h_freq"), ("resample", "sfreq"),
     ("line_noise", "window_s"), ("line_noise", "bandwidth_hz"), ("line_noise", "flag_sd"),
     ("bad_channels", "flatline_s"), ("bad_channels", "correlation_window_s"),
     ("bad_channels", "correlation_band_hz"), ("bad_channels", "line_noise_sd"),
@@ -43,6 +43,7 @@ RANGES: dict[tuple[str, str], tuple[float | None, float | None]] = {
     ("ica", "brain_threshold"): (0, 1),
     ("ica", "rv_threshold"): (0, 1),
     ("ica", "torch_threads"): (1, None),
+    ("ica", "eog_threshold"): (0, 1),
 }
 #: Keys whose lower bound is excluded (strictly positive values).
 _EXCLUSIVE: set[tuple[str, str]] = set(_POSITIVE) | set(_FRACTIONS)
@@ -81,8 +82,30 @@ def merge_sections(base: Mapping, override: Mapping | None, source: str) -> dict
     return out
 
 
+#: Settings that take a word or a list of numbers (Hz): (section, key) -> the word.
+_WORD_OR_NUMBERS = {("line_noise", "freqs"): "auto"}
+
+
 def _check_value(section: str, key: str, value: object, default: object, source: str) -> None:
     where = f"{source}: [{section}] {key} = {value!r}"
+    if (section, key) in _WORD_OR_NUMBERS:
+        word = _WORD_OR_NUMBERS[(section, key)]
+        if value == word:
+            return
+        ok = (
+            isinstance(value, list)
+            and value
+            and all(
+                isinstance(v, int | float)
+                and not isinstance(v, bool)
+                and math.isfinite(v)
+                and v > 0
+                for v in value
+            )
+        )
+        if not ok:
+            raise ConfigError(f"{where} must be {word!r} or a list of positive numbers (Hz)")
+        return
     if isinstance(default, bool):
         if not isinstance(value, bool):
             raise ConfigError(f"{where} must be true or false")

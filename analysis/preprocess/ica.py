@@ -41,6 +41,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "brain_threshold": 0.5,
         "rv_threshold": 0.15,
         "torch_threads": 1,
+        "eog_threshold": 0.5,
     },
 }
 
@@ -359,8 +360,74 @@ def fit_component_dipoles(
     }
 
 
-def select_components(labels: Mapping, dipoles: Mapping) -> tuple[list[int], list[dict]]:
-    """Components to remove: brain probability below threshold OR residual variance above.
+def find_eog_components(
+    raw: mne.io.BaseRaw,
+    ica: mne.preprocessing.ICA,
+    *,
+    threshold: float = 0.5,
+    highpass_hz: float = 1.0,
+) -> dict:
+    """Ocular components confirmed by the recording's EOG channels (:meth:`ICA.find_bads_eog`).
+
+    Each component's source is correlated with each EOG channel (both band-passed 1-10 Hz by
+    MNE); a component with |r| >= ``threshold`` (MNE's "correlation" measure) is ocular. MNE's
+    default "zscore" measure cannot work with few components: among n scores the largest
+    z-score is at most (n - 1) / sqrt(n), 2.3 for 7 components, below its threshold of 3 (on
+    the MNE sample recording the blink component correlates at r = 0.97 and is missed). The
+    sources are computed on the same kind of copy the ICA was fitted on (high-passed at
+    ``highpass_hz``, average reference).
+
+    Parameters
+    ----------
+    raw : mne.io.Raw
+        The recording the ICA was fitted on, with its EOG channels; not changed.
+    ica : mne.preprocessing.ICA
+        Fitted decomposition.
+    threshold : float
+        Absolute correlation at or above which a component is ocular, in [0, 1]; 0 disables
+        the check.
+    highpass_hz : float
+        High-pass (Hz) of the copy (the ICA's).
+
+    Returns
+    -------
+    findings : dict
+        ``eog_channels``, ``eog_components`` (indices), ``eog_scores`` (component -> largest
+        |correlation| over the EOG channels), ``eog_threshold`` and, when it did not run,
+        ``eog_skipped`` (why).
+    """
+    out: dict = {"eog_threshold": threshold, "eog_channels": [], "eog_components": [],
+                 "eog_scores": {}}  # fmt: skip
+    eog = [raw.ch_names[i] for i in mne.pick_types(raw.info, eog=True, exclude=())]
+    if threshold <= 0:
+        out["eog_skipped"] = "ica.eog_threshold = 0"
+        return out
+    if not eog:
+        out["eog_skipped"] = "the recording has no EOG channel"
+        return out
+    copy_ = raw.copy().pick(["eeg", "eog"], exclude=())
+    copy_.filter(highpass_hz, None, picks=["eeg", "eog"], method="fir", phase="zero",
+                 fir_design="firwin", verbose=False)  # fmt: skip
+    if not copy_.info["custom_ref_applied"]:
+        copy_.set_eeg_reference("average", projection=False, verbose=False)
+    inds, scores = ica.find_bads_eog(
+        copy_, ch_name=eog, threshold=threshold, measure="correlation", verbose=False
+    )
+    scores = np.atleast_2d(np.asarray(scores, dtype=float))  # (n_eog, n_components)
+    out["eog_channels"] = eog
+    out["eog_components"] = sorted(int(k) for k in inds)
+    out["eog_scores"] = {
+        int(k): round(float(np.max(np.abs(scores[:, k]))), 3) for k in range(scores.shape[1])
+    }
+    logger.info("ica: EOG (%s) confirms components %s", ", ".join(eog), out["eog_components"])
+    return out
+
+
+def select_components(
+    labels: Mapping, dipoles: Mapping, eog: Mapping | None = None
+) -> tuple[list[int], list[dict]]:
+    """Components to remove: brain probability below threshold OR residual variance above OR
+    correlated with an EOG channel (when the recording has one).
 
     Parameters
     ----------
@@ -368,6 +435,8 @@ def select_components(labels: Mapping, dipoles: Mapping) -> tuple[list[int], lis
         Findings of :func:`label_components`.
     dipoles : dict
         Findings of :func:`fit_component_dipoles`.
+    eog : dict | None
+        Findings of :func:`find_eog_components`.
 
     Returns
     -------
@@ -381,6 +450,8 @@ def select_components(labels: Mapping, dipoles: Mapping) -> tuple[list[int], lis
     rv = dipoles["residual_variance"]
     low_brain = set(labels["below_brain_threshold"])
     high_rv = set(dipoles["above_rv_threshold"])
+    ocular = set((eog or {}).get("eog_components", []))
+    eog_names = ", ".join((eog or {}).get("eog_channels", []))
     removed = []
     for comp in labels["components"]:
         k = comp["component"]
@@ -389,6 +460,9 @@ def select_components(labels: Mapping, dipoles: Mapping) -> tuple[list[int], lis
             reasons.append(f"brain probability < {labels['brain_threshold']:g}")
         if k in high_rv:
             reasons.append(f"residual variance > {dipoles['rv_threshold']:g}")
+        if k in ocular:
+            score = eog["eog_scores"].get(k)
+            reasons.append(f"correlates with {eog_names} (|r| {score:.2f}, find_bads_eog)")
         if reasons:
             removed.append({**comp, "residual_variance": rv[k], "reasons": reasons})
     return [c["component"] for c in removed], removed
@@ -458,18 +532,33 @@ def ica_stage(
         torch_threads=params["torch_threads"],
     )
     ica, dipoles = fit_component_dipoles(raw, ica, rv_threshold=params["rv_threshold"])
-    exclude, removed = select_components(labels, dipoles)
+    eog = find_eog_components(
+        raw, ica, threshold=params["eog_threshold"], highpass_hz=params["highpass_hz"]
+    )
+    exclude, removed = select_components(labels, dipoles, eog)
     raw, applied = apply_ica(raw, ica, exclude=exclude)
     if keep is not None:
         keep["ica"] = ica
     components = [
-        {**comp, "residual_variance": dipoles["residual_variance"][comp["component"]]}
+        {
+            **comp,
+            "residual_variance": dipoles["residual_variance"][comp["component"]],
+            **(
+                {
+                    "eog_score": eog["eog_scores"][comp["component"]],
+                    "eog_confirmed": comp["component"] in eog["eog_components"],
+                }
+                if comp["component"] in eog["eog_scores"]
+                else {}
+            ),  # fmt: skip
+        }
         for comp in labels["components"]
     ]
     findings = {
         **fit,
         "brain_threshold": labels["brain_threshold"],
         "rv_threshold": dipoles["rv_threshold"],
+        **eog,
         "components": components,
         "removed": removed,
         **applied,

@@ -1,4 +1,9 @@
-"""Stage 3: line noise (the study: CleanLine, multitaper regression at the mains frequency)."""
+"""Stage 3: line noise (the study: CleanLine, multitaper regression at the mains frequency).
+
+The mains frequency is the recording's own (``info["line_freq"]``, which mne-bids reads from
+``PowerLineFrequency`` in the EEG sidecar) unless the config names frequencies. A recording
+that does not declare it gets the one of 50 / 60 Hz that stands out of the spectrum, or none.
+"""
 
 from __future__ import annotations
 
@@ -17,7 +22,7 @@ logger = logging.getLogger(__name__)
 #: The stage's parameters with the study's defaults.
 DEFAULTS: dict[str, dict[str, Any]] = {
     "line_noise": {
-        "freqs": [50.0],
+        "freqs": "auto",
         "harmonics": 2,
         "method": "spectrum_fit",
         "window_s": 4.0,
@@ -53,10 +58,84 @@ def _line_power(
     return out
 
 
+#: Candidate mains frequencies (Hz) when a recording does not declare its own.
+MAINS_CANDIDATES = (50.0, 60.0)
+#: A line peak must stand this far (dB) above the spectrum beside it to count as present.
+PEAK_MIN_DB = 3.0
+
+
+def _line_peak_db(
+    raw: mne.io.BaseRaw, picks: np.ndarray, freqs: list[float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per channel and frequency: power (V^2) within +-1 Hz, and how far (dB) the mean power
+    density there stands above the median density 2-5 Hz beside it (both sides).
+
+    Shapes (n_picks, n_freqs). The background is the EEG itself (broadband), so a channel
+    with no mains pick-up at ``f`` has a peak near 0 dB whatever its amplitude there.
+    """
+    sfreq = raw.info["sfreq"]
+    n_fft = int(min(raw.n_times, round(4.0 * sfreq)))  # 0.25 Hz resolution
+    psd = raw.compute_psd(
+        method="welch", picks=picks, fmin=0.0, fmax=sfreq / 2.0, n_fft=n_fft,
+        n_overlap=n_fft // 2, exclude=(), verbose=False,
+    )  # fmt: skip
+    data, f = psd.get_data(return_freqs=True)
+    df = f[1] - f[0]
+    power = np.empty((len(picks), len(freqs)))
+    peak_db = np.zeros((len(picks), len(freqs)))
+    tiny = np.finfo(float).tiny
+    for k, freq in enumerate(freqs):
+        band = np.abs(f - freq) <= 1.0
+        side = (np.abs(f - freq) >= 2.0) & (np.abs(f - freq) <= 5.0) & (f < sfreq / 2.0)
+        power[:, k] = data[:, band].sum(axis=1) * df
+        if side.any():
+            background = np.median(data[:, side], axis=1)
+            peak_db[:, k] = 10.0 * np.log10(
+                (data[:, band].mean(axis=1) + tiny) / (background + tiny)
+            )
+    return power, peak_db
+
+
+def resolve_line_freqs(
+    raw: mne.io.BaseRaw, freqs: Iterable[float] | str, picks: np.ndarray
+) -> tuple[list[float], str]:
+    """The line frequencies to remove and where they come from.
+
+    ``freqs="auto"``: ``info["line_freq"]`` when the recording declares it; otherwise the
+    candidate of :data:`MAINS_CANDIDATES` whose median peak over channels stands at least
+    :data:`PEAK_MIN_DB` above its neighbourhood (the higher one), or none. A list is used as
+    given.
+    """
+    if isinstance(freqs, str):
+        if freqs != "auto":
+            raise fail(f"line_noise.freqs={freqs!r} must be 'auto' or a list of frequencies (Hz)")
+        declared = raw.info.get("line_freq")
+        if declared:
+            return [float(declared)], "recording (PowerLineFrequency / info['line_freq'])"
+        nyquist = raw.info["sfreq"] / 2.0
+        candidates = [f for f in MAINS_CANDIDATES if f < nyquist - 1.0]
+        if not candidates:
+            return [], "recording declares none; 50 and 60 Hz lie above Nyquist"
+        _, peak = _line_peak_db(raw, picks, candidates)
+        median = np.median(peak, axis=0)
+        best = int(np.argmax(median))
+        if median[best] >= PEAK_MIN_DB:
+            return [candidates[best]], (
+                f"spectrum (the recording declares none; {candidates[best]:g} Hz peak "
+                f"{median[best]:.1f} dB over its neighbourhood)"
+            )
+        peaks = ", ".join(f"{c:g} Hz {m:.1f} dB" for c, m in zip(candidates, median, strict=True))
+        return [], f"recording declares none and no mains peak stands out ({peaks})"
+    freqs = [freqs] if isinstance(freqs, int | float) else list(freqs)
+    if not freqs:
+        raise fail("line_noise.freqs=[] must name at least one line frequency (Hz), or 'auto'")
+    return [float(f) for f in freqs], "config"
+
+
 def remove_line_noise(
     raw: mne.io.BaseRaw,
     *,
-    freqs: Iterable[float] = (50.0,),
+    freqs: Iterable[float] | str = "auto",
     harmonics: int = 2,
     method: str = "spectrum_fit",
     window_s: float = 4.0,
@@ -76,14 +155,18 @@ def remove_line_noise(
     robust standard deviations above the median channel) are marked bad in
     ``raw.info["bads"]``: a large line pick-up means a poor electrode contact, and once the
     sinusoid is removed no later criterion can see it (clean_rawdata's line-noise criterion
-    runs after CleanLine in the study's pipeline and misses them).
+    runs after CleanLine in the study's pipeline and misses them). The amplitude is that of
+    the peak above the channel's own spectrum beside it, and only channels whose peak stands
+    at least :data:`PEAK_MIN_DB` above it can be flagged: a channel is never marked bad for a
+    mains frequency it does not carry (broadband EEG at 50 Hz in a 60 Hz recording).
 
     Parameters
     ----------
     raw : mne.io.Raw
         Preloaded recording; cleaned in place.
-    freqs : sequence of float
-        Line frequencies (Hz), e.g. ``(50.0,)``.
+    freqs : "auto" | sequence of float
+        Line frequencies (Hz), e.g. ``(50.0,)``; ``"auto"`` (default) takes the recording's
+        (see :func:`resolve_line_freqs`).
     harmonics : int
         Multiples of each frequency removed: 1 the fundamental only, 2 also twice it, etc.
         Multiples at or above the Nyquist frequency are skipped (listed in the findings).
@@ -103,16 +186,15 @@ def remove_line_noise(
     raw : mne.io.Raw
         The cleaned recording (with excess-line-noise channels added to ``info["bads"]``).
     findings : dict
-        ``freqs_removed`` (Hz), ``freqs_skipped`` (Hz), ``line_noise_reduction_db`` (median
+        ``freqs_source`` (where the frequencies came from), ``freqs_removed`` (Hz),
+        ``freqs_skipped`` (Hz), ``line_noise_reduction_db`` (median
         over good channels of the power within +-1 Hz of the first line frequency, before
         over after, from a Welch PSD with 4 s segments on the same data), ``reduction_db_by_freq``,
         ``line_amplitude_uv`` (median over channels, before), ``excess_line_noise`` (channels
         marked bad) with their amplitude (uV).
     """
     picks = check_raw(raw, "line_noise")
-    freqs = [freqs] if isinstance(freqs, int | float) else list(freqs)
-    if not freqs:
-        raise fail("line_noise.freqs=[] must name at least one line frequency (Hz)")
+    freqs, source = resolve_line_freqs(raw, freqs, picks)
     nyquist = raw.info["sfreq"] / 2.0
     for freq in freqs:
         check_number(
@@ -137,6 +219,14 @@ def remove_line_noise(
     )
     flag_sd = check_number("line_noise.flag_sd", flag_sd, low=0.0)
 
+    if not freqs:  # "auto" on a recording without mains interference
+        logger.info("line_noise: nothing removed: %s", source)
+        return raw, {
+            "method": method, "freqs_source": source, "freqs_removed": [], "freqs_skipped": [],
+            "line_noise_reduction_db": None, "reduction_db_by_freq": {},
+            "line_amplitude_uv": 0.0, "excess_line_noise": [],
+            "excess_line_noise_amplitude_uv": {},
+        }  # fmt: skip
     targets = sorted({round(f * k, 6) for f in freqs for k in range(1, harmonics + 1)})
     removed = [f for f in targets if f < nyquist - 1.0]
     skipped = [f for f in targets if f not in removed]
@@ -145,7 +235,7 @@ def remove_line_noise(
             f"line_noise.freqs={freqs} lie within 1 Hz of the Nyquist frequency ({nyquist:g} Hz); "
             "nothing can be removed"
         )
-    before = _line_power(raw, picks, removed)
+    before, peak_db = _line_peak_db(raw, picks, removed)
     if method == "spectrum_fit":
         raw.notch_filter(
             removed,
@@ -165,8 +255,11 @@ def remove_line_noise(
     tiny = np.finfo(float).tiny
     reduction = 10.0 * np.log10((before + tiny) / (after + tiny))
     by_freq = {f"{f:g}": float(np.median(reduction[good, k])) for k, f in enumerate(removed)}
-    # amplitude (uV) of the fundamental's sinusoid: power = A^2 / 2
-    amplitude_uv = np.sqrt(2.0 * before[:, 0]) * 1e6
+    # amplitude (uV) of the fundamental's sinusoid above the channel's own background:
+    # power = A^2 / 2, the background's share of the band being power / 10^(peak_db / 10)
+    excess = before[:, 0] * (1.0 - 10.0 ** (-np.maximum(peak_db[:, 0], 0.0) / 10.0))
+    amplitude_uv = np.sqrt(2.0 * excess) * 1e6
+    present = peak_db[:, 0] >= PEAK_MIN_DB
     flagged: dict[str, float] = {}
     if flag_sd > 0 and good.sum() >= 4:
         med = np.median(amplitude_uv[good])
@@ -175,24 +268,27 @@ def remove_line_noise(
             z = (amplitude_uv - med) / sd
             flagged = {
                 n: round(float(a), 2)
-                for n, a, zz, g in zip(names, amplitude_uv, z, good, strict=True)
-                if g and zz > flag_sd
+                for n, a, zz, g, p in zip(names, amplitude_uv, z, good, present, strict=True)
+                if g and p and zz > flag_sd
             }
     if flagged:
         raw.info["bads"] = ordered_names(raw, list(raw.info["bads"]) + list(flagged))
     findings = {
         "method": method,
+        "freqs_source": source,
         "freqs_removed": removed,
         "freqs_skipped": skipped,
         "line_noise_reduction_db": by_freq[f"{removed[0]:g}"],
         "reduction_db_by_freq": by_freq,
         "line_amplitude_uv": float(np.median(amplitude_uv[good])) if good.any() else 0.0,
+        "line_peak_db": float(np.median(peak_db[good, 0])) if good.any() else 0.0,
         "excess_line_noise": list(flagged),
         "excess_line_noise_amplitude_uv": flagged,
     }
     logger.info(
-        "line_noise: removed %s Hz, %.1f dB at %g Hz; excess line noise on %s",
+        "line_noise: removed %s Hz (from the %s), %.1f dB at %g Hz; excess line noise on %s",
         removed,
+        source,
         findings["line_noise_reduction_db"],
         removed[0],
         list(flagged) or "none",

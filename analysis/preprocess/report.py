@@ -2,8 +2,10 @@
 
 Sections: raw vs clean power spectra with the line-noise reduction in dB; the bad channels on
 a sensor map; the time ASR repaired and rejected; the ICA components with their ICLabel class,
-brain probability and dipole residual variance, kept or removed; the ERP at Cz and Pz before
-and after cleaning.
+brain probability, dipole residual variance and EOG correlation, kept or removed with the
+reasons; the ERPs before and after cleaning for the recording's own events (``brake_onset`` in
+the study, otherwise its event types grouped by their first tag) at Cz and Pz, or the channels
+nearest to them.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ import mne  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cogdata import io as cio  # noqa: E402
+
+from ..checks import nearest_standard_channels  # noqa: E402
 
 
 def _psd_figure(raw_before: mne.io.BaseRaw, raw_after: mne.io.BaseRaw, line_db: float | None):
@@ -58,59 +62,86 @@ def _bads_figure(raw_before: mne.io.BaseRaw, bads: list[str]):
     return fig
 
 
+def report_events(raw: mne.io.BaseRaw, preferred: str = "brake_onset") -> list[str]:
+    """Event families to show in the report: ``preferred`` when the recording has it, else
+    the recording's own event types grouped by their first tag (MNE's ``/`` semantics:
+    ``auditory/left`` and ``auditory/right`` make ``auditory``), the three most frequent."""
+    names = [d for d in raw.annotations.description if not d.upper().startswith(("BAD", "EDGE"))]
+    if preferred in names:
+        return [preferred]
+    families: dict[str, int] = {}
+    for name in names:
+        family = name.split("/")[0]
+        families[family] = families.get(family, 0) + 1
+    ranked = sorted(families, key=lambda f: (-families[f], f))
+    return [f for f in ranked if families[f] >= 2][:3]
+
+
 def _erp_figure(raw_before: mne.io.BaseRaw, raw_after: mne.io.BaseRaw, event: str):
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2), layout="constrained", sharey=True)
-    for raw, label, color in ((raw_before, "before", "0.5"), (raw_after, "after", "C0")):
-        if event not in set(raw.annotations.description):
-            continue
-        events, ids = mne.events_from_annotations(raw, event_id={event: 1}, verbose=False)
-        epochs = mne.Epochs(
-            raw,
-            events,
-            ids,
-            tmin=-0.2,
-            tmax=0.8,
-            baseline=(-0.2, 0),
-            picks=["Cz", "Pz"],
-            preload=True,
-            reject=None,
-            reject_by_annotation=False,
-            verbose=False,
-        )
-        evoked = epochs.average()
-        for ax, ch in zip(axes, ("Cz", "Pz"), strict=True):
-            ax.plot(
-                evoked.times,
-                evoked.copy().pick([ch]).data[0] * 1e6,
-                color=color,
-                label=f"{label} (n={len(epochs)})",
+    families = report_events(raw_after, event) or [event]
+    channels = nearest_standard_channels(raw_after.info, ("Cz", "Pz"))
+    fig, axes = plt.subplots(
+        len(families), len(channels), figsize=(4.5 * len(channels), 3.0 * len(families)),
+        layout="constrained", sharey=True, squeeze=False,
+    )  # fmt: skip
+    for row, family in enumerate(families):
+        for raw, label, color in ((raw_before, "before", "0.5"), (raw_after, "after", "C0")):
+            names = sorted(
+                {
+                    d
+                    for d in raw.annotations.description
+                    if d == family or d.startswith(family + "/")
+                }
             )
-            ax.set(title=f"ERP at {ch} ({event})", xlabel="Time (s)")
-    axes[0].set_ylabel("Amplitude (uV)")
-    for ax in axes:
+            if not names:
+                continue
+            events, ids = mne.events_from_annotations(
+                raw, event_id={n: 1 for n in names}, verbose=False
+            )
+            epochs = mne.Epochs(
+                raw, events, {family: 1}, tmin=-0.2, tmax=0.8, baseline=(-0.2, 0),
+                picks=channels, preload=True, reject=None, reject_by_annotation=False,
+                on_missing="ignore", verbose=False,
+            )  # fmt: skip
+            if not len(epochs):
+                continue
+            evoked = epochs.average()
+            for ax, ch in zip(axes[row], channels, strict=True):
+                ax.plot(evoked.times, evoked.copy().pick([ch]).data[0] * 1e6, color=color,
+                        label=f"{label} (n={len(epochs)})")  # fmt: skip
+        for ax, ch in zip(axes[row], channels, strict=True):
+            ax.set(title=f"ERP at {ch} ({family})", xlabel="Time (s)")
+    for ax in axes.flat:
         ax.axvline(0, color="k", lw=0.5)
-        ax.axvspan(0.3, 0.5, color="0.9", zorder=0)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
         else:
-            ax.text(0.5, 0.5, f"no {event} events", ha="center", transform=ax.transAxes)
-    return fig
+            ax.text(0.5, 0.5, "no such events", ha="center", transform=ax.transAxes)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("Amplitude (uV)")
+    return fig, families, channels
 
 
 def _ica_table(removed: list[dict], components: list[dict]) -> str:
+    why = {c["component"]: "; ".join(c.get("reasons", [])) for c in removed}
     rows = []
     for comp in components:
         status = "removed" if comp.get("removed") else "kept"
         rv = comp.get("residual_variance")
+        eog = comp.get("eog_score")
         rows.append(
             f"<tr><td>{comp['component']}</td><td>{html.escape(str(comp.get('label')))}</td>"
             f"<td>{comp.get('brain_probability', float('nan')):.2f}</td>"
-            f"<td>{'' if rv is None else f'{100 * rv:.1f} %'}</td><td>{status}</td></tr>"
+            f"<td>{'' if rv is None else f'{100 * rv:.1f} %'}</td>"
+            f"<td>{'' if eog is None else f'{eog:.2f}'}</td><td>{status}</td>"
+            f"<td>{html.escape(why.get(comp['component'], ''))}</td></tr>"
         )
     return (
         f"<p>{len(removed)} of {len(components)} components removed.</p>"
         "<table class='table table-sm'><tr><th>IC</th><th>ICLabel class</th>"
-        "<th>P(brain)</th><th>dipole RV</th><th></th></tr>" + "".join(rows) + "</table>"
+        "<th>P(brain)</th><th>dipole RV</th><th>EOG |r|</th><th></th><th>why</th></tr>"
+        + "".join(rows)
+        + "</table>"
     )
 
 
@@ -170,8 +201,11 @@ def make_report(
             title="ICA components: ICLabel and dipoles",
             section="ICA",
         )
-    fig = _erp_figure(raw_before, raw_after, event)
-    report.add_figure(fig, title="ERP at Cz/Pz before and after", section="ERP")
+    fig, families, channels = _erp_figure(raw_before, raw_after, event)
+    report.add_figure(
+        fig, title="ERPs before and after, the recording's own events", section="ERP",
+        caption=html.escape(f"events: {', '.join(families)}; channels: {', '.join(channels)}"),
+    )  # fmt: skip
     figs.append(fig)
     stages = log.get("stages", [])
     report.add_html(

@@ -1,0 +1,209 @@
+"""A researcher's own plain BIDS EEG dataset (no study layout): validation in two levels, the
+mains frequency of the recording, MNE's event-tag semantics and channels by position.
+
+Small synthetic recordings written with ``mne_bids.write_raw_bids`` (seconds to build); the
+real-recording checks are in ``test_realdata.py``.
+"""
+
+from __future__ import annotations
+
+import json
+
+import mne
+import numpy as np
+import pytest
+
+from analysis.erp.epochs import match_events
+
+SFREQ = 250.0
+CHANNELS = ("Fz", "FCz", "Cz", "Pz", "Oz", "C3", "C4", "P3", "P4", "O1", "O2", "F3", "F4")
+
+
+def _raw(seed: int = 0, duration_s: float = 30.0, line_hz: float | None = None,
+         line_uv: float = 0.0, declared: float | None = None) -> mne.io.RawArray:  # fmt: skip
+    """1/f-ish noise on 13 standard channels (+ one EOG), optionally a mains sinusoid."""
+    rng = np.random.default_rng(seed)
+    n = int(duration_s * SFREQ)
+    white = rng.standard_normal((len(CHANNELS), n))
+    data = np.cumsum(white, axis=1)
+    data -= mne.filter.filter_data(data, SFREQ, None, 0.5, verbose=False)  # drop the drift
+    data = data / data.std(axis=1, keepdims=True) * 10e-6
+    t = np.arange(n) / SFREQ
+    if line_hz:
+        data += line_uv * 1e-6 * np.sin(2 * np.pi * line_hz * t + rng.uniform(0, 6, (len(data), 1)))
+    eog = rng.standard_normal((1, n)) * 20e-6
+    info = mne.create_info([*CHANNELS, "VEOG"], SFREQ, ["eeg"] * len(CHANNELS) + ["eog"])
+    raw = mne.io.RawArray(np.vstack([data, eog]), info, verbose=False)
+    raw.set_montage("colin27_1005", verbose=False)
+    raw.info["line_freq"] = declared
+    return raw
+
+
+@pytest.fixture(scope="module")
+def plain_root(tmp_path_factory):
+    import mne_bids
+
+    root = tmp_path_factory.mktemp("plain") / "bids"
+    raw = _raw(declared=60.0)
+    onsets = np.arange(2.0, 28.0, 1.3)
+    names = ["auditory/left", "auditory/right", "visual/left", "visual/right"]
+    events = np.column_stack([
+        np.round(onsets * SFREQ).astype(int), np.zeros(len(onsets), int),
+        np.array([1 + i % 4 for i in range(len(onsets))]),
+    ])  # fmt: skip
+    event_id = {name: i + 1 for i, name in enumerate(names)}
+    bids_path = mne_bids.BIDSPath(subject="01", task="oddball", datatype="eeg", root=root)
+    mne_bids.write_raw_bids(raw, bids_path, events=events, event_id=event_id,
+                            format="BrainVision", allow_preload=True, verbose="error")  # fmt: skip
+    return root
+
+
+def test_plain_bids_dataset_is_valid(plain_root, capsys):
+    from cogdata.validation import declared_layout, validate
+    from cogreward.cli import main
+
+    assert declared_layout(json.loads((plain_root / "dataset_description.json").read_text())) == (
+        "bids"
+    )
+    assert validate(plain_root) == []
+    assert main(["validate", str(plain_root), "-q"]) == 0
+    assert "valid (plain BIDS EEG)" in capsys.readouterr().out
+
+
+def test_study_rules_apply_when_asked(plain_root, capsys):
+    from cogdata.validation import validate
+    from cogreward.cli import main
+
+    problems = [str(p) for p in validate(plain_root, layout="study")]
+    assert any("missing required column(s) trial" in p for p in problems), problems
+    assert any("control, lighting" in p for p in problems), problems
+    assert any("no frames stream" in p for p in problems), problems
+    assert main(["validate", str(plain_root), "--layout", "study", "-q"]) == 1
+    assert "checked as the study layout" in capsys.readouterr().err
+
+
+def test_study_layout_is_declared_by_the_simulator(tiny_root):
+    from cogdata.layout import LAYOUT_KEY, STUDY_LAYOUT
+
+    desc = json.loads((tiny_root / "dataset_description.json").read_text())
+    assert desc[LAYOUT_KEY] == STUDY_LAYOUT
+
+
+def test_declared_study_layout_is_checked_without_asking(plain_root, tmp_path):
+    import shutil
+
+    from cogdata.validation import validate
+
+    root = tmp_path / "bids"
+    shutil.copytree(plain_root, root)
+    desc = json.loads((root / "dataset_description.json").read_text())
+    desc["CognitiveRewardLayout"] = "study"
+    (root / "dataset_description.json").write_text(json.dumps(desc))
+    assert any("trial" in str(p) for p in validate(root))
+
+
+def test_events_sample_must_match_onset(plain_root, tmp_path):
+    import shutil
+
+    import pandas as pd
+
+    from cogdata.validation import validate
+
+    root = tmp_path / "bids"
+    shutil.copytree(plain_root, root)
+    path = next(root.rglob("*_events.tsv"))
+    table = pd.read_csv(path, sep="\t")
+    table.loc[2, "sample"] += 50
+    table.to_csv(path, sep="\t", index=False)
+    problems = [str(p) for p in validate(root)]
+    assert len(problems) == 1 and "row 3: sample" in problems[0], problems
+
+
+def test_info_works_on_a_plain_dataset(plain_root):
+    from cogdata import Dataset
+    from cogdata.info import format_summary
+
+    text = format_summary(Dataset(plain_root))
+    assert "plain BIDS EEG" in text and "auditory/left 5" in text, text
+
+
+# ------------------------------------------------------------------------- mains frequency
+
+
+def test_line_frequency_from_the_recording():
+    from analysis.preprocess.line_noise import remove_line_noise
+
+    raw = _raw(line_hz=60.0, line_uv=20.0, declared=60.0)
+    raw, found = remove_line_noise(raw)
+    assert found["freqs_removed"] == [60.0, 120.0]
+    assert found["freqs_source"].startswith("recording")
+    assert found["line_noise_reduction_db"] >= 20.0
+
+
+def test_undeclared_line_frequency_is_found_in_the_spectrum():
+    from analysis.preprocess.line_noise import remove_line_noise
+
+    _, found = remove_line_noise(_raw(line_hz=60.0, line_uv=5.0))
+    assert found["freqs_removed"] == [60.0, 120.0], found["freqs_source"]
+    assert found["freqs_source"].startswith("spectrum")
+    _, found = remove_line_noise(_raw())
+    assert found["freqs_removed"] == [] and "no mains peak" in found["freqs_source"]
+
+
+def test_no_channel_flagged_for_mains_it_does_not_carry():
+    """A 60 Hz recording cleaned at 50 Hz (a wrong config): 50 Hz is only broadband EEG there,
+    so no channel may be flagged for excess line noise, although the amplitudes vary."""
+    from analysis.preprocess.line_noise import remove_line_noise
+
+    raw = _raw(line_hz=60.0, line_uv=3.0, declared=60.0)
+    raw._data[:4] *= 3.0  # channels of larger (broadband) amplitude, 50 Hz included
+    _, found = remove_line_noise(raw, freqs=[50.0])
+    assert found["excess_line_noise"] == [], found["excess_line_noise_amplitude_uv"]
+    raw = _raw(line_hz=50.0, line_uv=3.0, declared=50.0)
+    raw._data[2] += 40e-6 * np.sin(2 * np.pi * 50.0 * raw.times)  # a poor contact at Cz
+    _, found = remove_line_noise(raw)
+    assert found["excess_line_noise"] == ["Cz"], found["excess_line_noise_amplitude_uv"]
+
+
+def test_line_frequency_config_values():
+    from analysis.preprocess.config import ConfigError, load_config
+
+    assert load_config()["line_noise"]["freqs"] == "auto"
+    assert load_config(overrides={"line_noise": {"freqs": [60.0]}})["line_noise"]["freqs"] == [60.0]
+    for bad in ("mains", [], [-50.0], [True]):
+        with pytest.raises(ConfigError, match=r"\[line_noise\] freqs"):
+            load_config(overrides={"line_noise": {"freqs": bad}})
+
+
+# ------------------------------------------------------------------ events and channels
+
+
+def test_event_tags_select_like_mne():
+    names = ["auditory/left", "auditory/right", "visual/left", "visual/right", "button"]
+    assert match_events(names, "auditory").tolist() == [True, True, False, False, False]
+    assert match_events(names, "left").tolist() == [True, False, True, False, False]
+    assert match_events(names, "auditory/left").tolist() == [True, False, False, False, False]
+    assert match_events(names, "auditory,button").tolist() == [True, True, False, False, True]
+    assert match_events(names, ["visual", "nope"]).sum() == 2
+    # the same semantics as mne.Epochs["..."]
+    info = mne.create_info(["Cz"], SFREQ, "eeg")
+    events = np.column_stack([np.arange(5) * 100 + 50, np.zeros(5, int), np.arange(1, 6)])
+    epochs = mne.EpochsArray(
+        np.zeros((5, 1, 10)),
+        info,
+        events,
+        event_id={n: i + 1 for i, n in enumerate(names)},
+        verbose=False,
+    )
+    for selector in ("auditory", "left", "visual/right"):
+        assert len(epochs[selector]) == match_events(names, selector).sum()
+
+
+def test_channels_nearest_to_standard_positions():
+    from analysis.checks import nearest_standard_channels
+
+    raw = _raw()
+    assert nearest_standard_channels(raw.info, ("Cz", "Pz")) == ["Cz", "Pz"]
+    renamed = raw.copy().rename_channels({ch: f"E{i:02d}" for i, ch in enumerate(CHANNELS)})
+    names = nearest_standard_channels(renamed.info, ("Cz", "Pz", "Oz"))
+    assert names == [f"E{CHANNELS.index(ch):02d}" for ch in ("Cz", "Pz", "Oz")]

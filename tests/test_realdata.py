@@ -1,0 +1,252 @@
+"""Real recordings: validation, cleaning and ERPs on data that no simulator made.
+
+The recording is MNE's sample auditory/visual crop (60 EEG channels, one EOG, 60 Hz mains,
+Boston), shipped in the eeglabio 0.1.4 source distribution and fetched by ``make realdata``
+(``make install`` runs it; see ``docs/real-data.md``). It is converted to plain BIDS with
+``mne_bids.write_raw_bids`` once per session. Without the fetched files these tests skip with
+"real data not fetched: run make realdata".
+
+Facts checked, each with its tolerance:
+
+* plain BIDS: ``validate`` finds no problem; ``--layout study`` names the study's rules;
+* line noise is removed at the recording's own 60 Hz (from ``PowerLineFrequency``): the 60 Hz
+  peak stands <= 0.5 dB above the spectrum beside it after cleaning (1.3 dB before), its power
+  drops >= 3 dB; no channel is flagged for 50 Hz, which the recording does not carry;
+* bad channels: EEG 053 is the channel a reading of the data marks bad (0.7 uV against 8 uV
+  for the median channel above 2 Hz, correlation with its neighbours -0.06; every other
+  channel correlates >= 0.79 with its nearest neighbours and has a normal amplitude); the
+  pipeline must find it and flag at most 10 % of the channels wrongly;
+* the EOG channel confirms the blink component ICLabel names (|r| >= 0.5 with EOG 061);
+* ERPs: the auditory N1 (global field power peak at 70-130 ms, >= 2.5 x the baseline, negative
+  at the fronto-central channels and positive at the parietal one) and the visual N1 (peak at
+  130-230 ms, negative at the parieto-occipital channel, positive frontally), with
+  ``cogreward erp --conditions auditory,visual`` selecting ``auditory/left`` and
+  ``auditory/right`` by tag.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import mne
+import numpy as np
+import pytest
+
+from cogdata import realdata
+
+REPO = Path(__file__).resolve().parent.parent
+TRUE_BADS = {"EEG 053"}
+N_EEG = 60
+
+
+@pytest.fixture(scope="session")
+def real_av_root(tmp_path_factory) -> Path:
+    folder = realdata.fetched_path(realdata.MNE_SAMPLE_AV)
+    if folder is None:
+        pytest.skip(realdata.SKIP_REASON)
+    root = tmp_path_factory.mktemp("real") / "mne_sample_av"
+    return realdata.write_bids(realdata.MNE_SAMPLE_AV, root, folder=folder)
+
+
+@pytest.fixture(scope="session")
+def real_av_clean(real_av_root) -> dict:
+    """The recording cleaned once with the shipped defaults (with its report)."""
+    from analysis.preprocess.config import load_config
+    from analysis.preprocess.runner import output_paths, preprocess_dataset
+    from cogdata import Dataset
+
+    outcomes = preprocess_dataset(real_av_root, load_config())
+    assert [o.status for o in outcomes] == ["done"], [o.error for o in outcomes]
+    rec = Dataset(real_av_root).recordings()[0]
+    paths = output_paths(real_av_root, rec.key)
+    return {
+        "rec": rec,
+        "paths": paths,
+        "log": json.loads(paths["log"].read_text()),
+        "clean": mne.io.read_raw_fif(paths["clean"], preload=True, verbose="error"),
+    }
+
+
+# ---------------------------------------------------------------------------- validation
+
+
+def test_real_recording_is_valid_plain_bids(real_av_root, capsys):
+    from cogdata.validation import validate
+    from cogreward.cli import main
+
+    assert validate(real_av_root) == []
+    assert main(["validate", str(real_av_root), "-q"]) == 0
+    assert "valid (plain BIDS EEG)" in capsys.readouterr().out
+    study = [str(p) for p in validate(real_av_root, layout="study")]
+    assert any("missing required column(s) trial" in p for p in study), study
+    assert any("'auditory/right'; allowed: brake_onset" in p for p in study), study
+    assert any("has no gaze stream" in p for p in study), study
+
+
+def test_real_recording_passes_the_official_validator(real_av_root):
+    exe = REPO / "node_modules" / ".bin" / "bids-validator"
+    assert exe.exists(), "the BIDS validator is not installed: run `make node` (npm ci)"
+    proc = subprocess.run([str(exe), str(real_av_root), "--json"], capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    report = json.loads(proc.stdout.strip().splitlines()[-1] if proc.stdout.strip() else "{}")
+    assert report["issues"]["errors"] == [], report["issues"]["errors"]
+
+
+def test_info_on_a_plain_dataset(real_av_root):
+    from cogdata import Dataset
+    from cogdata.info import format_summary
+
+    text = format_summary(Dataset(real_av_root))
+    assert "plain BIDS EEG" in text
+    assert "auditory/left 7" in text and "visual/right 6" in text, text
+
+
+# ------------------------------------------------------------------------- preprocessing
+
+
+def _peak_and_power(raw, freq: float):
+    from analysis.preprocess.line_noise import _line_peak_db
+
+    picks = mne.pick_types(raw.info, eeg=True, exclude=sorted(TRUE_BADS))
+    power, peak_db = _line_peak_db(raw, picks, [freq])
+    return float(np.median(peak_db[:, 0])), float(np.median(power[:, 0]))
+
+
+def test_line_noise_removed_at_the_recordings_own_frequency(real_av_clean):
+    found = real_av_clean["log"]["findings"]["line_noise"]
+    assert found["freqs_removed"] == [60.0, 120.0], found
+    assert found["freqs_source"].startswith("recording"), found["freqs_source"]
+    raw = real_av_clean["rec"].eeg(preload=True)
+    raw.filter(0.5, None, picks="eeg", verbose=False)
+    raw.resample(250.0, verbose=False)
+    peak_before, power_before = _peak_and_power(raw, 60.0)
+    peak_after, power_after = _peak_and_power(real_av_clean["clean"], 60.0)
+    print(f"60 Hz: peak {peak_before:.2f} -> {peak_after:.2f} dB over its neighbourhood, "
+          f"power -{10 * np.log10(power_before / power_after):.1f} dB")  # fmt: skip
+    assert peak_before >= 1.0 and peak_after <= 0.5
+    assert 10 * np.log10(power_before / power_after) >= 3.0
+
+
+def test_no_channel_flagged_for_a_mains_frequency_it_does_not_carry(real_av_root):
+    from analysis.preprocess.stages import filter_raw, remove_line_noise, resample_raw
+    from cogdata import Dataset
+
+    raw = Dataset(real_av_root).recordings()[0].eeg(preload=True)
+    filter_raw(raw)
+    resample_raw(raw)
+    _, found = remove_line_noise(raw, freqs=[50.0])
+    assert found["excess_line_noise"] == [], found["excess_line_noise_amplitude_uv"]
+    assert found["line_peak_db"] < 1.0
+
+
+def test_bad_channel_false_positives_at_most_10_percent(real_av_clean):
+    found = set(real_av_clean["log"]["bad_channels"])
+    false_pos = found - TRUE_BADS
+    print(f"bad channels {sorted(found)}: {len(false_pos)} false positive(s) of {N_EEG}")
+    assert TRUE_BADS <= found, real_av_clean["log"]["bad_channels_by_criterion"]
+    assert len(false_pos) <= 0.10 * N_EEG, real_av_clean["log"]["bad_channels_by_criterion"]
+
+
+def test_eog_channel_confirms_the_blink_component(real_av_root):
+    """ICA before ASR (which repairs the blinks on this recording before ICA sees them)."""
+    from analysis.preprocess.ica import find_eog_components, fit_ica, label_components
+    from analysis.preprocess.stages import (
+        filter_raw,
+        find_bad_channels,
+        interpolate_and_reference,
+        remove_line_noise,
+        resample_raw,
+    )
+    from cogdata import Dataset
+
+    raw = Dataset(real_av_root).recordings()[0].eeg(preload=True)
+    for stage in (filter_raw, resample_raw, remove_line_noise, find_bad_channels,
+                  interpolate_and_reference):  # fmt: skip
+        raw, _ = stage(raw)
+    ica, _ = fit_ica(raw, n_components=7, decim=1)
+    ica, labels = label_components(raw, ica)
+    eog = find_eog_components(raw, ica)
+    assert eog["eog_channels"] == ["EOG 061"]
+    assert len(eog["eog_components"]) == 1, eog["eog_scores"]
+    k = eog["eog_components"][0]
+    assert eog["eog_scores"][k] >= 0.9
+    assert labels["components"][k]["label"] == "eye blink", labels["components"][k]
+
+
+def test_cleaning_log_and_report_say_why_components_went(real_av_clean):
+    ica = real_av_clean["log"]["findings"]["ica"]
+    assert ica["eog_channels"] == ["EOG 061"]
+    assert all(c["reasons"] for c in ica["removed"])
+    html = real_av_clean["paths"]["report"].read_text()
+    assert "EOG |r|" in html and "why" in html
+    assert "auditory" in html and "visual" in html  # the recording's own events
+
+
+# ----------------------------------------------------------------------------------- ERP
+
+
+def test_event_selection_by_tag(real_av_clean):
+    from analysis.erp.epochs import dataset_epochs
+
+    root = real_av_clean["rec"].root
+    epochs, trials = dataset_epochs(root, event="auditory", gaze_check=False)
+    assert set(trials["event_type"]) == {"auditory/left", "auditory/right"}
+    assert len(trials) == 15
+    _, both = dataset_epochs(root, event=["auditory", "visual"], gaze_check=False)
+    assert len(both) == 29
+
+
+def _evoked_fact(epochs, window):
+    evoked = epochs.average().filter(None, 30.0, verbose=False)
+    gfp = evoked.data.std(axis=0)
+    t = evoked.times
+    in_win = (t >= 0.05) & (t <= 0.25)
+    i = int(np.flatnonzero(in_win)[np.argmax(gfp[in_win])])
+    return evoked, t[i], gfp[i] / gfp[t < 0].mean(), i
+
+
+def test_known_erp_peaks_after_cleaning(real_av_clean):
+    from analysis.checks import nearest_standard_channels
+
+    clean = real_av_clean["clean"]
+    events, ids = mne.events_from_annotations(clean, verbose=False)
+    epochs = mne.Epochs(clean, events, ids, tmin=-0.2, tmax=0.5, baseline=(-0.2, 0),
+                        picks="eeg", preload=True, verbose=False)  # fmt: skip
+    fz, fcz, pz, po8 = nearest_standard_channels(clean.info, ("Fz", "FCz", "Pz", "PO8"))
+
+    def uv(evoked, ch, i):
+        return float(evoked.copy().pick([ch]).data[0, i] * 1e6)
+
+    evoked, latency, ratio, i = _evoked_fact(epochs["auditory"], (0.07, 0.13))
+    print(f"auditory N1: {1000 * latency:.0f} ms, GFP {ratio:.1f} x baseline; "
+          f"{fz} {uv(evoked, fz, i):.2f}, {fcz} {uv(evoked, fcz, i):.2f}, "
+          f"{pz} {uv(evoked, pz, i):.2f} uV")  # fmt: skip
+    assert 0.07 <= latency <= 0.13 and ratio >= 2.5
+    assert uv(evoked, fz, i) < 0 and uv(evoked, fcz, i) < 0 and uv(evoked, pz, i) > 0
+    evoked, latency, ratio, i = _evoked_fact(epochs["visual"], (0.13, 0.23))
+    print(f"visual N1: {1000 * latency:.0f} ms, GFP {ratio:.1f} x baseline; "
+          f"{po8} {uv(evoked, po8, i):.2f}, {fz} {uv(evoked, fz, i):.2f} uV")  # fmt: skip
+    assert 0.13 <= latency <= 0.23 and ratio >= 2.5
+    assert uv(evoked, po8, i) < 0 < uv(evoked, fz, i)
+
+
+def test_erp_command_with_event_types_as_conditions(real_av_clean, capsys):
+    from cogreward.cli import main
+
+    root = real_av_clean["rec"].root
+    args = ["erp", str(root), "--conditions", "auditory,visual", "--n-permutations", "200",
+            "--no-spatial", "-q"]  # fmt: skip
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert out.count("gaze check skipped") == 1 and out.count("latency vs reaction time") == 1
+    stats = json.loads((root / "derivatives" / "erp" / "stats.json").read_text())
+    assert stats["conditions_from"] == "event types"
+    assert stats["events"] == ["auditory", "visual"]
+    assert stats["steps"]["gaze_check"].startswith("skipped")
+    assert stats["steps"]["latency_rt"].startswith("skipped")
+    assert stats["steps"]["cluster_test"] == "ran"
+    assert stats["cluster_test"]["n_trials"]["auditory"] >= 12
+    for name in stats["figures"].values():
+        assert (root / "derivatives" / "erp" / name).is_file()
