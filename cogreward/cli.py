@@ -65,6 +65,28 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_import_eyelink(args: argparse.Namespace) -> int:
+    from cogdata.dataset import Dataset
+    from cogdata.eyetracking import import_eyelink
+
+    rec = Dataset(args.root).recording(
+        subject=args.subject, task=args.task, acq=args.acq, run=args.run
+    )
+    path, found = import_eyelink(
+        args.asc, rec, message_regex=args.message_regex, tolerance_s=args.tolerance_ms / 1000.0,
+        overwrite=args.overwrite,
+    )  # fmt: skip
+    print(
+        f"{rec.key.label}: {found['n_samples']} gaze samples on the EEG clock "
+        f"({found['n_shared_events']} shared triggers, largest misfit "
+        f"{found['max_residual_ms']:.2f} ms; {found['blink_samples']} blink and "
+        f"{found['lost_samples']} lost samples marked NaN) -> {path}"
+    )
+    if found.get("bids_version_raised"):
+        print(f"BIDSVersion raised {found['bids_version_raised']} (eye-tracking physio)")
+    return 0
+
+
 def _cmd_preprocess(args: argparse.Namespace) -> int:
     from analysis.preprocess.config import ConfigError, load_config
     from analysis.preprocess.runner import preprocess_dataset
@@ -152,6 +174,33 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("root", type=Path, help="dataset root")
     p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser(
+        "import-eyelink",
+        help="import an EyeLink .asc file as a recording's gaze (on the EEG clock)",
+        description="Read an EyeLink .asc export (mne.io.read_raw_eyelink), put it on the EEG "
+        "clock through the trigger messages that match the recording's EEG events "
+        "(trial_type or value; offset and drift fitted), mark blinks and lost samples (NaN) "
+        "and write the recording's BIDS eye-tracking physio file. A file without shared "
+        "triggers is refused.",
+    )
+    p.add_argument("asc", type=Path, help="EyeLink .asc file")
+    p.add_argument("root", type=Path, help="dataset root")
+    p.add_argument("--subject", required=True, help="subject label")
+    p.add_argument("--task", required=True, help="task label")
+    p.add_argument("--acq", default=None, help="acq label, if the recording has one")
+    p.add_argument("--run", default=None, help="run, if the recording has one")
+    p.add_argument(
+        "--message-regex", default=None,
+        help="regular expression with one group taking the trigger code out of a message, "
+        "e.g. 'TRIGGER (\\d+)' (default: the message or its last word)",
+    )  # fmt: skip
+    p.add_argument(
+        "--tolerance-ms", type=float, default=5.0,
+        help="largest misfit of a shared trigger after alignment (default 5 ms)",
+    )  # fmt: skip
+    p.add_argument("--overwrite", action="store_true", help="replace an existing gaze file")
+    p.set_defaults(func=_cmd_import_eyelink)
 
     p = sub.add_parser(
         "preprocess",

@@ -207,3 +207,102 @@ def test_channels_nearest_to_standard_positions():
     renamed = raw.copy().rename_channels({ch: f"E{i:02d}" for i, ch in enumerate(CHANNELS)})
     names = nearest_standard_channels(renamed.info, ("Cz", "Pz", "Oz"))
     assert names == [f"E{CHANNELS.index(ch):02d}" for ch in ("Cz", "Pz", "Oz")]
+
+
+# ------------------------------------------------------------------ eye tracking (EyeLink)
+
+
+def _write_asc(path, eeg_onsets, codes, *, lead_s=1.5, rate=1.0002, sfreq=500.0,
+               duration_s=32.0, blink=(10.0, 10.2), lost=(20.0, 20.1)):  # fmt: skip
+    """A monocular (left) EyeLink ``.asc`` export as edf2asc writes it (SR Research's EDF
+    ASCII format: header lines, ``START``, ``SAMPLES``/``EVENTS`` lines with the rate, one
+    sample line per sample: time in ms, x, y, pupil, ``...`` flags; ``.`` for missing values;
+    ``MSG``, ``SBLINK``/``EBLINK`` events; ``END``). No real .asc file is on the package
+    registries (MNE's testing data are not), so the test writes one.
+
+    The tracker's clock starts ``lead_s`` before the EEG's and runs ``rate`` times slower:
+    EEG time = (tracker time - start) * rate - lead_s.
+    """
+    t0 = 5_000_000  # tracker clock, ms
+    step = 1000.0 / sfreq
+    n = int(duration_s * sfreq)
+    lines = ["** CONVERTED FROM TEST.EDF using edfapi 4.2.1 Linux",
+             "** DATE: Tue Dec 15 09:00:00 2026",
+             "** TYPE: EDF_FILE BINARY EVENT SAMPLE TAGGED", "**", "",
+             f"MSG\t{t0} DISPLAY_COORDS 0 0 1919 1079",
+             f"START\t{t0} \tLEFT\tSAMPLES\tEVENTS", "PRE-SCALER\t1", "VPRESCALER\t1",
+             "PUPIL\tAREA", f"EVENTS\tGAZE\tLEFT\tRATE\t{sfreq:7.2f}\tTRACKING\tCR\tFILTER\t2",
+             f"SAMPLES\tGAZE\tLEFT\tRATE\t{sfreq:7.2f}\tTRACKING\tCR\tFILTER\t2"]  # fmt: skip
+    messages = {
+        t0 + int(round((onset + lead_s) / rate * 1000.0 / step) * step): code
+        for onset, code in zip(eeg_onsets, codes, strict=True)
+    }
+    blink_ms = [t0 + int((b + lead_s) / rate * 1000) for b in blink]
+    lost_ms = [t0 + int((b + lead_s) / rate * 1000) for b in lost]
+    for i in range(n):
+        t = int(round(t0 + i * step))
+        if t in messages:
+            lines.append(f"MSG\t{t} TRIGGER {messages[t]}")
+        if t == blink_ms[0] - blink_ms[0] % 2:
+            lines.append(f"SBLINK L {t}")
+        if blink_ms[0] <= t <= blink_ms[1] or lost_ms[0] <= t <= lost_ms[1]:
+            lines.append(f"{t}\t   .\t   .\t    0.0\t...")
+        else:
+            lines.append(f"{t}\t {960 + 50 * np.sin(i / 200):6.1f}\t {540.0:6.1f}\t 1200.0\t...")
+        if t == blink_ms[1] - blink_ms[1] % 2:
+            start = blink_ms[0] - blink_ms[0] % 2
+            lines.append(f"EBLINK L {start}\t{t}\t{t - start}")
+    last = int(round(t0 + (n - 1) * step))
+    lines.append(f"END\t{last} \tSAMPLES\tEVENTS\tRES\t  38.00\t  35.00")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _eeg_events(root):
+    import pandas as pd
+
+    table = pd.read_csv(next(root.rglob("*_events.tsv")), sep="\t")
+    return table["onset"].to_numpy(float), table["value"].astype(int).tolist()
+
+
+def test_eyelink_gaze_on_the_eeg_clock(plain_root, tmp_path):
+    import shutil
+
+    from cogdata import Dataset
+    from cogdata.validation import validate
+    from cogreward.cli import main
+
+    root = tmp_path / "bids"
+    shutil.copytree(plain_root, root)
+    onsets, codes = _eeg_events(root)
+    asc = _write_asc(tmp_path / "sub01.asc", onsets, codes)
+    rc = main(["import-eyelink", str(asc), str(root), "--subject", "01", "--task", "oddball"])
+    assert rc == 0
+    rec = Dataset(root).recordings()[0]
+    gaze = rec.gaze()
+    t = gaze["timestamp"].to_numpy()
+    assert t[0] >= 0.0 and t[-1] <= rec.eeg().times[-1]
+    # the sinusoid's sample i sits at EEG time i / 500 * rate - lead: check the clock
+    assert abs(np.median(np.diff(t)) - 1.0002 / 500.0) < 1e-6
+    x = gaze["x_coordinate"].to_numpy()
+    blink = (t >= 10.02) & (t <= 10.18)
+    lost = (t >= 20.02) & (t <= 20.08)
+    assert np.isnan(x[blink]).all() and np.isnan(x[lost]).all()
+    assert np.isfinite(x[(t > 1) & (t < 9.9)]).all()
+    i = int(np.argmin(np.abs(t - 5.0)))
+    sample = int(round((5.0 + 1.5) / 1.0002 * 500.0))  # tracker sample index at EEG 5 s
+    assert abs(x[i] - (960 + 50 * np.sin(sample / 200))) < 1.0
+    assert validate(root) == []
+
+
+def test_eyelink_without_shared_triggers_is_refused(plain_root, tmp_path, capsys):
+    from cogreward.cli import main
+
+    onsets, codes = _eeg_events(plain_root)
+    asc = _write_asc(tmp_path / "other.asc", onsets, [99] * len(codes))
+    rc = main(["import-eyelink", str(asc), str(plain_root), "--subject", "01", "--task",
+               "oddball"])  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "\n" not in err
+    assert "other.asc" in err and "no trigger message matches an EEG event" in err
+    assert not any(plain_root.rglob("*physio*"))
