@@ -12,6 +12,7 @@ stage           study (EEGLAB)                              here
 filter          zero-phase band-pass 0.5-100 Hz             :func:`.filtering.filter_raw` (FIR)
 resample        1000 -> 250 Hz                              :func:`.filtering.resample_raw`
 line_noise      CleanLine (multitaper regression), 50 Hz    :func:`.line_noise.remove_line_noise`
+                                                            (at the recording's PowerLineFrequency)
 bad_channels    clean_rawdata flatline / channel / line     :func:`.bad_channels.find_bad_channels`
                                                             (pyprep)
 asr             clean_rawdata burst criterion (ASR)         :func:`.asr.repair_bursts_asr`
