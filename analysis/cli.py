@@ -27,7 +27,9 @@ def _ints(text: str) -> list[int]:
 
 
 def _names(text: str) -> list[str]:
-    return [v for v in text.replace(",", " ").split() if v]
+    """``"Cz,Pz"`` or ``"Cz Pz"``; with commas, names may hold spaces (``"EEG 021,EEG 056"``)."""
+    parts = text.split(",") if "," in text else text.split()
+    return [v.strip() for v in parts if v.strip()]
 
 
 def _add_epoch_options(p: argparse.ArgumentParser) -> None:

@@ -126,6 +126,11 @@ def run_erp(
             labels.append(hits[0] if hits else "n/a")
         md["condition"] = labels
         keep = md["condition"] != "n/a"
+        if not keep.any():
+            raise ValueError(
+                f"--event {','.join(ep_mod.event_selectors(params['event']))}: none of its "
+                f"events is one of the conditions {','.join(conditions)}"
+            )
         epochs = epochs[keep.to_numpy()]
         with mne.utils.use_log_level("error"):
             epochs.metadata = md[keep].reset_index(drop=True)
