@@ -230,5 +230,41 @@ def import_eyelink(
         description["BIDSVersion"] = BIDS_VERSION
         io.write_json(desc_path, description)
         findings["bids_version_raised"] = f"{version} -> {BIDS_VERSION}"
+    _write_provenance(rec, Path(asc_path), tsv, findings, message_regex, tolerance_s)
     logger.info("eyelink: %s", findings)
     return tsv, findings
+
+
+#: Derivative folder of the import's provenance records.
+IMPORT_PIPELINE = "eyelinkimport"
+
+
+def _write_provenance(rec, asc_path: Path, tsv: Path, findings: dict, message_regex,
+                      tolerance_s: float) -> Path:  # fmt: skip
+    """``derivatives/eyelinkimport/sub-XX/eeg/..._desc-import_provenance.json``: the .asc
+    and the EEG events with their checksums, the parameters and the alignment."""
+    from . import io
+    from .provenance import package_versions, provenance
+
+    base = rec.root / "derivatives" / IMPORT_PIPELINE
+    desc = base / "dataset_description.json"
+    if not desc.exists():
+        io.write_json(desc, {
+            "Name": "EyeLink imports (cognitive-reward)", "BIDSVersion": "1.10.0",
+            "DatasetType": "derivative",
+            "GeneratedBy": [{"Name": "cogreward import-eyelink",
+                             "Version": package_versions().get("cognitive-reward", "unknown")}],
+        })  # fmt: skip
+    record = provenance(
+        tool="cogreward import-eyelink",
+        inputs=[asc_path, rec.key.sidecar_path(rec.root, "events", ".tsv")],
+        parameters={"message_regex": message_regex, "tolerance_s": tolerance_s},
+        seed=None,
+        root=rec.root,
+    )
+    record["outputs"] = {"gaze": str(tsv.relative_to(rec.root))}
+    record["alignment"] = findings
+    path = rec.key.derivative_path(rec.root, IMPORT_PIPELINE, suffix="provenance",
+                                   extension=".json", description="import")  # fmt: skip
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return io.write_json(path, record)

@@ -293,6 +293,12 @@ def test_eyelink_gaze_on_the_eeg_clock(plain_root, tmp_path):
     sample = int(round((5.0 + 1.5) / 1.0002 * 500.0))  # tracker sample index at EEG 5 s
     assert abs(x[i] - (960 + 50 * np.sin(sample / 200))) < 1.0
     assert validate(root) == []
+    record = json.loads(next((root / "derivatives" / "eyelinkimport").rglob("*_provenance.json"))
+                        .read_text())  # fmt: skip
+    assert record["alignment"]["n_shared_events"] == len(codes)
+    assert abs(record["alignment"]["rate"] - 1.0002) < 5e-5  # 2 ms message quantisation
+    assert abs(record["alignment"]["offset_s"] + 1.5) < 2e-3
+    assert record["inputs"][0]["path"].endswith("sub01.asc")
 
 
 def test_eyelink_without_shared_triggers_is_refused(plain_root, tmp_path, capsys):
