@@ -263,7 +263,8 @@ def _check_recording(col: _Collector, rec: Recording, *, read_signals: bool,
                 col.add(ev_path, exc.message)
                 ev = None
         if ev is not None:
-            _check_events_bids(col, ev_path, ev)
+            if not study:  # the study's events schema checks onset and duration itself
+                _check_events_bids(col, ev_path, ev)
             _check_events_clock(col, ev_path, ev, duration, sfreq)
     elif study:
         col.add(ev_path, "missing: the study layout needs the trials' events (brake_onset, "
