@@ -29,6 +29,7 @@ from . import io
 from .entities import RecordingKey, check_entity, key_from_filename
 from .errors import DatasetError, StreamNotAvailable
 from .layout import MONTAGE_NAME
+from .safety import check_confined
 
 logger = logging.getLogger("cogdata")
 
@@ -42,6 +43,39 @@ def frame_on_display(frame_times: np.ndarray, t: float | np.ndarray) -> np.ndarr
     -1 where ``t`` precedes the first frame (callers clip or refuse, as they need).
     """
     return np.searchsorted(np.asarray(frame_times), t, side="right") - 1
+
+
+def _number(meta: dict, key: str, path: Path, *, unit: str) -> float | None:
+    """A positive finite number from a sidecar (None when absent); refused otherwise."""
+    value = meta.get(key)
+    if value is None:
+        return None
+    try:
+        number = float(value) if not isinstance(value, bool) else float("nan")
+    except (TypeError, ValueError):
+        number = float("nan")
+    if not (np.isfinite(number) and number > 0):
+        raise DatasetError(path, f"{key} {value!r} is not a positive number of {unit}: fix it")
+    return number
+
+
+def _eeglab_data_name(path: Path) -> str | None:
+    """The data file an EEGLAB ``.set`` names (``EEG.data`` when it is a file name), or None.
+
+    Read with MNE's own ``.set`` reader (the one :func:`mne.io.read_raw_eeglab` uses; private,
+    so that the toolkit sees the same field MNE will follow, with or without pymatreader).
+    """
+    from mne.io.eeglab.eeglab import _check_load_mat
+
+    try:
+        eeg = _check_load_mat(str(path), None)
+    except Exception as exc:  # noqa: BLE001 - scipy/h5py raise many types for broken files
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise DatasetError(path, f"cannot be read as an EEGLAB file ({msg}): re-export it") from None
+    value = eeg.get("data")
+    if isinstance(value, str) and value.strip() and Path(value).name != path.name:
+        return value.strip()
+    return None
 
 
 @dataclass
@@ -103,13 +137,59 @@ class Recording:
 
     @property
     def data_file(self) -> Path:
-        """The file holding the samples (the ``.eeg`` named by a BrainVision header)."""
-        if self.eeg_file.suffix != ".vhdr" or not self.eeg_file.exists():
-            return self.eeg_file
-        match = re.search(r"^DataFile=(.+)$", self.eeg_file.read_text(errors="ignore"), re.M)
-        if match and "/" not in match.group(1) and ".." not in match.group(1):
-            return self.eeg_file.with_name(match.group(1).strip())
-        return self.eeg_file.with_suffix(".eeg")
+        """The file holding the samples (the ``.eeg`` named by a BrainVision header, the
+        ``.fdt`` named by an EEGLAB ``.set``); refused if it resolves outside the root."""
+        refs = self._references()
+        return refs.get("DataFile", self.eeg_file)
+
+    @property
+    def marker_file(self) -> Path | None:
+        """The BrainVision marker file named by the header (``MarkerFile``), if any."""
+        return self._references().get("MarkerFile")
+
+    def _references(self) -> dict[str, Path]:
+        """Files the EEG header names, each checked to resolve inside the dataset root."""
+        refs: dict[str, Path] = {}
+        path = self.eeg_file
+        if not path.exists():
+            return refs
+        check_confined(path, self.root, named_in=path, what="EEG file (a link?)")
+        if path.suffix == ".vhdr":
+            text = path.read_text(encoding="latin-1", errors="ignore")
+            for what in ("DataFile", "MarkerFile"):
+                match = re.search(rf"^{what}=(.*)$", text, re.M)
+                name = match.group(1).strip() if match else ""
+                if name:
+                    refs[what] = check_confined(path.parent / name, self.root, named_in=path,
+                                                what=what)  # fmt: skip
+            refs.setdefault("DataFile", path.with_suffix(".eeg"))
+        elif path.suffix == ".set":
+            name = _eeglab_data_name(path)
+            if name:
+                refs["DataFile"] = check_confined(
+                    path.parent / name, self.root, named_in=path, what="EEGLAB data file"
+                )
+        return refs
+
+    def eeg_files(self) -> list[Path]:
+        """Every file that reading the EEG reads: the header and the files it names, the
+        sidecars mne-bids reads with it (eeg.json, channels, electrodes, coordsystem, events,
+        scans). Each is checked to resolve inside the dataset root; the list is what a cache
+        key and a provenance record must cover."""
+        files = [self.eeg_file, *self._references().values()]
+        for suffix, ext in (("eeg", ".json"), ("channels", ".tsv"), ("events", ".tsv"),
+                            ("events", ".json")):  # fmt: skip
+            files.append(self.key.sidecar_path(self.root, suffix, ext))
+        folder = self.eeg_file.parent
+        files += sorted(folder.glob(f"sub-{self.subject}*_electrodes.tsv"))
+        files += sorted(folder.glob(f"sub-{self.subject}*_coordsystem.json"))
+        files.append(self.root / f"sub-{self.subject}" / f"sub-{self.subject}_scans.tsv")
+        out: list[Path] = []
+        for f in files:
+            if f.exists() and f not in out:
+                check_confined(f, self.root, named_in=f, what="file (a link?)")
+                out.append(f)
+        return out
 
     @cached_property
     def sidecar(self) -> dict:
@@ -145,8 +225,8 @@ class Recording:
     @property
     def duration_s(self) -> float | None:
         """Declared duration (``RecordingDuration`` in the sidecar), in seconds."""
-        value = self.sidecar.get("RecordingDuration")
-        return float(value) if value is not None else None
+        path = self.key.sidecar_path(self.root, "eeg", ".json")
+        return _number(self.sidecar, "RecordingDuration", path, unit="s")
 
     def has(self, stream: str) -> bool:
         """Whether the recording has ``stream`` (``"gaze"``, ``"vehicle"``, ``"frames"``)."""
@@ -168,6 +248,7 @@ class Recording:
                 f"{self.key.label} has no {stream} stream (this dataset has none, or the file "
                 "is missing); check rec.has(...) before asking for it",
             )
+        check_confined(path, self.root, named_in=path, what=f"{stream} file (a link?)")
 
     # -- streams ---------------------------------------------------------------------------
     def eeg(self, *, preload: bool = False, verbose: bool | str | None = False) -> mne.io.BaseRaw:
@@ -185,6 +266,7 @@ class Recording:
             raise DatasetError(
                 channels, "missing: every EEG recording needs its channels.tsv; restore it"
             )
+        self.eeg_files()  # every file read lies inside the root (links and named files)
         bids_path = mne_bids.get_bids_path_from_fname(path)
         bids_path.update(root=self.root)
         try:
@@ -199,14 +281,14 @@ class Recording:
         sidecar_path = self.key.sidecar_path(self.root, "eeg", ".json")
         if sidecar_path.exists():
             sidecar = self.sidecar
-            sfreq = sidecar.get("SamplingFrequency")
-            if sfreq is not None and not np.isclose(float(sfreq), raw.info["sfreq"]):
+            sfreq = _number(sidecar, "SamplingFrequency", sidecar_path, unit="Hz")
+            if sfreq is not None and not np.isclose(sfreq, raw.info["sfreq"]):
                 raise DatasetError(
                     sidecar_path,
                     f"SamplingFrequency ({float(sfreq):g} Hz) does not match the header of "
                     f"{path.name} ({raw.info['sfreq']:g} Hz): fix the sidecar or the header",
                 )
-            duration = sidecar.get("RecordingDuration")
+            duration = _number(sidecar, "RecordingDuration", sidecar_path, unit="s")
             if duration is not None:
                 expected = int(round(float(duration) * raw.info["sfreq"])) + 1
                 # fewer samples than declared: truncated. More is allowed: EDF/BDF pad the
@@ -239,12 +321,22 @@ class Recording:
         """The ``events.tsv`` table (onsets in s on the EEG clock)."""
         path = self.key.sidecar_path(self.root, "events", ".tsv")
         self._require("events", path)
-        return io.read_tsv(path, required=("onset", "duration"))
+        events = io.read_tsv(path, required=("onset", "duration"))
+        onset = pd.to_numeric(events["onset"], errors="coerce")
+        if onset.isna().any() or not np.isfinite(onset.to_numpy(dtype=float)).all():
+            row = int(np.flatnonzero(~np.isfinite(onset.to_numpy(dtype=float)))[0])
+            raise DatasetError(
+                path, f"row {row + 1}: onset {events['onset'].iloc[row]!r} is not a number of "
+                "seconds: every event needs a numeric onset; fix the row",
+            )  # fmt: skip
+        events["onset"] = onset.astype(float)
+        return events
 
     def gaze(self) -> pd.DataFrame:
         """Gaze samples (``timestamp`` s, ``x_coordinate``/``y_coordinate`` px, ``pupil_size``)."""
         path = self.key.gaze_path(self.root)
         self._require("gaze", path)
+        self._require("gaze", self.key.gaze_path(self.root, ".json"))
         df, _ = io.read_physio(path, self.key.gaze_path(self.root, ".json"))
         return df
 
@@ -257,6 +349,7 @@ class Recording:
         """Controls and vehicle state (``timestamp`` s, steering, throttle, brake, speeds...)."""
         path = self.key.vehicle_path(self.root)
         self._require("vehicle", path)
+        self._require("vehicle", self.key.vehicle_path(self.root, ".json"))
         df, _ = io.read_physio(path, self.key.vehicle_path(self.root, ".json"))
         return df
 
@@ -279,7 +372,11 @@ class Recording:
         path = self.key.frames_index_path(self.root)
         self._require("frames", path)
         index = io.read_tsv(path, required=("frame", "onset"))
-        return index["onset"].to_numpy(dtype=float)
+        onset = pd.to_numeric(index["onset"], errors="coerce").to_numpy(dtype=float)
+        if not np.isfinite(onset).all():
+            row = int(np.flatnonzero(~np.isfinite(onset))[0])
+            raise DatasetError(path, f"row {row + 1}: frame onset is not a number: fix the index")
+        return onset
 
     def frame_at(self, t: float | np.ndarray) -> np.ndarray:
         """Index of the frame on display at time ``t`` (the last frame with onset <= t);

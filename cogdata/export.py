@@ -30,8 +30,16 @@ import pandas as pd
 
 from . import io as cio
 from .errors import DatasetError
+from .safety import check_output, check_replace, check_writable, safe_output
 from .schemas_io import check_json, check_table
 
+TOOL = "cogreward export"
+#: Ranges of the export's numeric parameters (checked before any work).
+UNLABELLED_EVERY_RANGE = (0.0, 3600.0)
+MIN_UNLABELLED_EVERY_S = 0.1
+CLEARANCE_RANGE = (0.0, 600.0)
+MAX_OFFSETS = 16
+MAX_OFFSET = 100
 EXPORT_FORMAT = "cogreward-frames"
 EXPORT_VERSION = "1.0"
 MANIFEST = "manifest.parquet"
@@ -126,7 +134,46 @@ def read_labels(path: str | Path) -> pd.DataFrame:
     bad = set(table["label"].dropna().astype(str)) - {"high", "low", "1", "0"}
     if bad:
         raise DatasetError(path, f"label column holds {sorted(bad)}: expected high/low")
+    check_labels(table, path)
     return table
+
+
+def check_labels(table: pd.DataFrame, path: str | Path | None = None) -> None:
+    """Refuse a labels table whose labelled rows have a non-numeric or negative onset, a
+    trial number that is not a whole number, or a trial listed twice (same recording and
+    trial, or same recording and onset)."""
+    where = Path(path) if path is not None else None
+    labelled = table[table["label"].notna() & (table["label"].astype(str) != "n/a")]
+    onset = pd.to_numeric(labelled["onset_s"], errors="coerce")
+    finite = np.isfinite(onset.fillna(np.nan).to_numpy(dtype=float))
+    if not finite.all():
+        row = labelled.index[int(np.flatnonzero(~finite)[0])]
+        raise DatasetError(
+            where, f"row {row + 1}: onset_s {table.loc[row, 'onset_s']!r} is not a number of "
+            "seconds: every labelled trial needs its onset; fix the row or relabel",
+        )  # fmt: skip
+    if (onset < 0).any():
+        row = labelled.index[int(np.flatnonzero((onset < 0).to_numpy())[0])]
+        raise DatasetError(where, f"row {row + 1}: onset_s {onset[row]:g} is before the "
+                                  "recording starts (0 s): fix the row or relabel")  # fmt: skip
+    trial = pd.to_numeric(labelled["trial"], errors="coerce")
+    whole = trial.notna() & np.isfinite(trial.fillna(0)) & (trial.fillna(0.5) % 1 == 0)
+    if not whole.all():
+        row = labelled.index[int(np.flatnonzero(~whole.to_numpy())[0])]
+        raise DatasetError(
+            where, f"row {row + 1}: trial {table.loc[row, 'trial']!r} is not a whole number: "
+            "trial numbers come from events.tsv (1, 2, ...); fix the row or relabel",
+        )  # fmt: skip
+    keys = labelled[["subject", "task", "acq", "run"]].astype(str)
+    for column, values in (("trial", trial.astype("int64")), ("onset_s", onset.round(6))):
+        dup = keys.assign(value=values.to_numpy()).duplicated(keep="first")
+        if dup.any():
+            row = labelled.index[int(np.flatnonzero(dup.to_numpy())[0])]
+            raise DatasetError(
+                where, f"row {row + 1}: the trial at {column} {values[row]:g} of "
+                f"sub-{keys.loc[row, 'subject']} is listed twice: one row per trial; remove "
+                "the copy (duplicated events in events.tsv? run `cogreward validate`)",
+            )  # fmt: skip
 
 
 def export_frames(
@@ -167,8 +214,25 @@ def export_frames(
     started = time.perf_counter()
     root = Path(root)
     offsets = [int(o) for o in frame_offsets]
-    if len(offsets) < 1:
-        raise ValueError("frame_offsets must name at least one frame")
+    if not 1 <= len(offsets) <= MAX_OFFSETS or len(set(offsets)) != len(offsets):
+        raise ValueError(f"--offsets {offsets}: give 1-{MAX_OFFSETS} distinct frame offsets")
+    if any(abs(o) > MAX_OFFSET for o in offsets):
+        raise ValueError(f"--offsets {offsets}: each offset must lie in [-{MAX_OFFSET}, "
+                         f"{MAX_OFFSET}] frames")  # fmt: skip
+    for name, value, (lo, hi) in (
+        ("--unlabelled-every-s", unlabelled_every_s, UNLABELLED_EVERY_RANGE),
+        ("unlabelled_clearance_s", unlabelled_clearance_s, CLEARANCE_RANGE),
+    ):
+        if not (np.isfinite(value) and lo <= value <= hi):
+            raise ValueError(f"{name} {value}: must be a number in [{lo:g}, {hi:g}] s")
+    if 0 < unlabelled_every_s < MIN_UNLABELLED_EVERY_S:
+        raise ValueError(f"--unlabelled-every-s {unlabelled_every_s}: use 0 (none) or at least "
+                         f"{MIN_UNLABELLED_EVERY_S:g} s (one frame)")  # fmt: skip
+    check_labels(labels, labels_path)
+    check_output(out, [root, *([labels_path] if labels_path is not None else [])],
+                 allowed=[root / "derivatives"])  # fmt: skip
+    check_writable(out)
+    check_replace(out, tool=TOOL, overwrite=overwrite)
     labels = labels.copy()
     labels = labels[labels["label"].notna() & (labels["label"].astype(str) != "n/a")]
     if labels.empty:
@@ -205,6 +269,13 @@ def export_frames(
             )
         trials = trials.sort_values("onset_s", kind="stable")
         onsets = trials["onset_s"].astype(float).to_numpy()
+        end = rec.duration_s if rec.duration_s is not None else float(times[-1]) + 1 / FRAME_RATE
+        if onsets.size and onsets.max() > end:
+            raise DatasetError(
+                labels_path, f"the trial of {rec.key.label} at onset_s {onsets.max():g} lies "
+                f"after the end of the recording ({end:g} s): the labels belong to another "
+                "dataset or the row is wrong; relabel",
+            )  # fmt: skip
         idx = frame_stack_indices(times, onsets, offsets)
         stacks.append(np.asarray(frames[idx.ravel()]).reshape(len(onsets), len(offsets), *shape))
         for (_, trow), onset in zip(trials.iterrows(), onsets, strict=True):
@@ -272,7 +343,9 @@ def export_frames(
     errors = check_table(manifest, "export_manifest")
     if errors:
         raise RuntimeError(f"manifest does not match its schema: {errors[0]}")
-    with cio.atomic_dir(out, overwrite=overwrite) as tmp:
+    inputs_all = [root, *([labels_path] if labels_path is not None else [])]
+    with safe_output(out, tool=TOOL, inputs=inputs_all, overwrite=overwrite,
+                     allowed=[root / "derivatives"]) as tmp:  # fmt: skip
         cio.save_npy(tmp / FRAMES, array)
         manifest.to_parquet(tmp / MANIFEST, index=False)
         meta["frames_sha256"] = cio.sha256sum(tmp / FRAMES)
@@ -282,7 +355,7 @@ def export_frames(
         if labels_path is not None:
             prov_inputs.insert(0, Path(labels_path))
         record = provenance(
-            tool="cogreward export",
+            tool=TOOL,
             inputs=prov_inputs,
             parameters={
                 "frame_offsets": offsets,

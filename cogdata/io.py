@@ -76,10 +76,35 @@ def write_text(path: str | Path, text: str) -> Path:
 
 
 def write_json(path: str | Path, obj: object) -> Path:
-    """Write ``obj`` as indented JSON (keys in insertion order), atomically."""
-    return write_text(
-        path, json.dumps(obj, indent=2, ensure_ascii=False, default=_json_default) + "\n"
-    )
+    """Write ``obj`` as indented, strict JSON (keys in insertion order), atomically.
+
+    Every JSON file the toolkit writes goes through here. The output is standard JSON
+    (RFC 8259): a NaN (a missing value) is written as ``null``; an infinity is a bug or an
+    unchecked parameter and raises ``ValueError`` naming the file and the key.
+    """
+    text = json.dumps(
+        strict_json(obj, where=Path(path).name), indent=2, ensure_ascii=False,
+        default=_json_default, allow_nan=False,
+    )  # fmt: skip
+    return write_text(path, text + "\n")
+
+
+def strict_json(obj: object, *, where: str = "") -> object:
+    """``obj`` with NaN replaced by None; raises ValueError on an infinity (naming its key)."""
+    if isinstance(obj, dict):
+        return {k: strict_json(v, where=f"{where}.{k}") for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [strict_json(v, where=f"{where}[{i}]") for i, v in enumerate(obj)]
+    if isinstance(obj, np.ndarray):
+        return strict_json(obj.tolist(), where=where)
+    if isinstance(obj, float | np.floating):
+        value = float(obj)
+        if np.isnan(value):
+            return None
+        if np.isinf(value):
+            raise ValueError(f"{where} is {value}: not a JSON number; refuse it where it is set")
+        return value
+    return obj
 
 
 def _json_default(obj: object) -> object:
@@ -182,20 +207,31 @@ def read_physio(tsv_path: str | Path, json_path: str | Path) -> tuple[pd.DataFra
         raise DatasetError(json_path, "has no 'Columns' list naming the physio columns: add it")
     if not tsv_path.exists():
         raise DatasetError(tsv_path, "file not found: restore it or remove its JSON sidecar")
+    if len(set(map(str, columns))) != len(columns):
+        raise DatasetError(json_path, f"'Columns' {columns} names a column twice: fix the list")
     try:
+        # no names here: with fewer names than columns pandas would silently turn the first
+        # column into the index (shifting every stream by one column); count them first
         df = pd.read_csv(
-            tsv_path, sep="\t", header=None, names=columns, na_values=[NA],
+            tsv_path, sep="\t", header=None, index_col=False, na_values=[NA],
             keep_default_na=False, compression="gzip" if tsv_path.suffix == ".gz" else None,
         )  # fmt: skip
     except (OSError, EOFError, pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise DatasetError(tsv_path, f"cannot be read ({exc}): regenerate it") from None
+        raise DatasetError(tsv_path, f"cannot be read ({_first_line(exc)}): regenerate it") from None
     except pd.errors.EmptyDataError:
-        df = pd.DataFrame(columns=columns)
+        df = pd.DataFrame(columns=range(len(columns)))
     if df.shape[1] != len(columns):
         raise DatasetError(
-            tsv_path, f"has {df.shape[1]} columns but {json_path.name} names {len(columns)}"
-        )
+            tsv_path, f"has {df.shape[1]} columns but 'Columns' in {json_path.name} names "
+            f"{len(columns)} ({', '.join(map(str, columns))}): make the list match the file",
+        )  # fmt: skip
+    df.columns = [str(c) for c in columns]
     return df, meta
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0][:200] if text else type(exc).__name__
 
 
 def sha256sum(path: str | Path, chunk: int = 1 << 20) -> str:

@@ -147,19 +147,18 @@ def _check_eeg(col: _Collector, rec: Recording, *, read_signals: bool) -> float 
     channels_path = rec.key.sidecar_path(root, "channels", ".tsv")
     if channels_path.exists():
         col.schema_tsv(channels_path, "channels")
-    if rec.eeg_file.suffix == ".vhdr":
-        data_file = rec.eeg_file.with_suffix(".eeg")
-        if data_file.exists() and data_file.stat().st_size == 0:
-            col.add(data_file, "is empty (no samples): re-export the recording")
-            return None
     try:
+        data_file = rec.data_file  # refused when the header points outside the root
+        if rec.eeg_file.suffix == ".vhdr":
+            if data_file.exists() and data_file.stat().st_size == 0:
+                col.add(data_file, "is empty (no samples): re-export the recording")
+                return None
         raw = rec.eeg()
     except DatasetError as exc:
         col.add(exc.path or rec.eeg_file, exc.message)
         return None
     n_ch = len(raw.ch_names)
     if rec.eeg_file.suffix == ".vhdr":
-        data_file = rec.eeg_file.with_suffix(".eeg")
         bytes_per = {"IEEE_FLOAT_32": 4, "INT_16": 2, "INT_32": 4}
         fmt = next((f for f in bytes_per if f in rec.eeg_file.read_text(errors="ignore")), None)
         if fmt and data_file.exists() and data_file.stat().st_size % (n_ch * bytes_per[fmt]):
@@ -189,23 +188,78 @@ def _check_eeg(col: _Collector, rec: Recording, *, read_signals: bool) -> float 
     return float(raw.times[-1] + 1.0 / raw.info["sfreq"])
 
 
+def _check_events(col: _Collector, path: Path, ev: pd.DataFrame, duration: float | None) -> None:
+    """Onsets numeric and inside the recording, one event per (onset, type), whole trials."""
+    onset = pd.to_numeric(ev["onset"], errors="coerce")
+    bad = onset.isna() | ~np.isfinite(onset.fillna(0).to_numpy(dtype=float))
+    if bad.any():
+        row = int(np.flatnonzero(bad.to_numpy())[0])
+        col.add(
+            path, f"{int(bad.sum())} event(s) without a numeric onset (first: row {row + 1}, "
+            f"{ev['onset'].iloc[row]!r}): every event needs an onset in seconds",
+        )  # fmt: skip
+    dur = pd.to_numeric(ev["duration"], errors="coerce").fillna(0)
+    early = onset < 0
+    if early.any():
+        col.add(
+            path, f"{int(early.sum())} event(s) start before the recording (first at "
+            f"{float(onset[early].iloc[0]):.3f} s): onsets are seconds from the first EEG sample",
+        )  # fmt: skip
+    if duration is not None:
+        late = onset + dur > duration
+        if late.any():
+            col.add(
+                path,
+                f"{int(late.sum())} event(s) end after the recording ({duration:.3f} s; "
+                f"first at {float(onset[late].iloc[0]):.3f} s): fix the onsets",
+            )
+    kind = ev["trial_type"].astype(str) if "trial_type" in ev else pd.Series("", index=ev.index)
+    dup = pd.DataFrame({"onset": onset, "type": kind}).duplicated(keep="first") & ~bad
+    if dup.any():
+        row = int(np.flatnonzero(dup.to_numpy())[0])
+        col.add(
+            path, f"{int(dup.sum())} duplicated event(s) (same onset and trial_type; first: "
+            f"row {row + 1}, {kind.iloc[row]} at {float(onset.iloc[row]):.3f} s): remove the "
+            "copies",
+        )  # fmt: skip
+    if "trial" in ev:
+        trial = pd.to_numeric(ev["trial"], errors="coerce")
+        given = ev["trial"].notna()
+        not_whole = given & (trial.isna() | (trial.fillna(0) % 1 != 0))
+        if not_whole.any():
+            row = int(np.flatnonzero(not_whole.to_numpy())[0])
+            col.add(
+                path, f"{int(not_whole.sum())} trial number(s) are not whole numbers (first: "
+                f"row {row + 1}, {ev['trial'].iloc[row]!r}): number trials 1, 2, ...",
+            )  # fmt: skip
+
+
 def _check_recording(col: _Collector, rec: Recording, *, read_signals: bool) -> None:
     root = rec.root
-    duration = _check_eeg(col, rec, read_signals=read_signals)
+    duration = _guarded(col, rec.eeg_file, _check_eeg, col, rec, read_signals=read_signals)
+    _guarded(col, rec.eeg_file, _check_streams, col, rec, duration)
+
+
+def _guarded(col: _Collector, path: Path, check, *args, **kwargs):
+    """Run one check; a problem it raises is reported, and the next check still runs."""
+    try:
+        return check(*args, **kwargs)
+    except DatasetError as exc:
+        col.add(exc.path or path, exc.message)
+    except Exception as exc:  # noqa: BLE001 - validate reports, it never raises
+        logger.debug("validate %s", path, exc_info=True)
+        col.add(path, f"could not be checked ({type(exc).__name__}: {_first_line(exc)})")
+    return None
+
+
+def _check_streams(col: _Collector, rec: Recording, duration: float | None) -> None:
+    root = rec.root
     # events
     ev_path = rec.key.sidecar_path(root, "events", ".tsv")
     if ev_path.exists():
         ev = col.schema_tsv(ev_path, "events", required=("onset", "duration"))
-        if ev is not None and duration is not None and len(ev):
-            onset = pd.to_numeric(ev["onset"], errors="coerce")
-            dur = pd.to_numeric(ev["duration"], errors="coerce").fillna(0)
-            late = onset + dur > duration
-            if late.any():
-                col.add(
-                    ev_path,
-                    f"{int(late.sum())} event(s) end after the recording ({duration:.3f} s; "
-                    f"first at {float(onset[late].iloc[0]):.3f} s): fix the onsets",
-                )
+        if ev is not None and len(ev):
+            _check_events(col, ev_path, ev, duration)
     # gaze and vehicle physio
     for what, tsv, sidecar_schema, samples_schema in (
         ("gaze", rec.key.gaze_path(root), "physio_eyetrack", "physio_eyetrack_samples"),
@@ -274,20 +328,31 @@ def validate(
     """
     root = Path(root)
     col = _Collector(root)
+    try:
+        _validate(root, col, read_signals=read_signals, progress=progress)
+    except DatasetError as exc:
+        col.add(exc.path or root, exc.message)
+    except Exception as exc:  # noqa: BLE001 - validate reports, it never raises
+        logger.debug("validate %s", root, exc_info=True)
+        col.add(root, f"could not be checked further ({type(exc).__name__}: {_first_line(exc)})")
+    return col.problems
+
+
+def _validate(root: Path, col: _Collector, *, read_signals: bool, progress: bool) -> None:
     if not root.is_dir():
         col.add(root, "is not a folder: pass the dataset root")
-        return col.problems
+        return
     desc = root / "dataset_description.json"
     if not desc.exists():
         col.add(desc, "missing: a BIDS dataset root needs dataset_description.json")
-        return col.problems
+        return
     description = col.schema_json(desc, "dataset_description") or {}
     _check_names(root, col)
     try:
         ds = Dataset(root)
     except DatasetError as exc:
         col.add(exc.path or root, exc.message)
-        return col.problems
+        return
     if len(ds) == 0:
         col.add(root, "holds no EEG recordings (sub-*/eeg/*_eeg.*): nothing to validate")
     participants = root / "participants.tsv"
@@ -316,5 +381,16 @@ def validate(
 
         recordings = tqdm(recordings, desc="validate", unit="rec")
     for rec in recordings:
-        _check_recording(col, rec, read_signals=read_signals)
-    return col.problems
+        try:
+            _check_recording(col, rec, read_signals=read_signals)
+        except DatasetError as exc:
+            col.add(exc.path or rec.eeg_file, exc.message)
+        except Exception as exc:  # noqa: BLE001 - validate reports, it never raises
+            logger.debug("validate %s", rec.key.label, exc_info=True)
+            col.add(rec.eeg_file, f"could not be checked ({type(exc).__name__}: "
+                                  f"{_first_line(exc)}): check the recording's files")  # fmt: skip
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0][:200] if text else type(exc).__name__

@@ -12,9 +12,20 @@ import sys
 from pathlib import Path
 
 from cogdata.errors import DatasetError
+from cogdata.safety import bounded
 from rewardmodel import cli as reward_cli
 
 logger = logging.getLogger("cogreward")
+
+#: Most parallel workers any command accepts.
+MAX_JOBS = 256
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are one line (the option and the fix), exit 2."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
@@ -84,7 +95,7 @@ def _cmd_preprocess(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="cogreward",
         description="Neuro-cognitive reward modelling in driving: dataset, EEG pipeline, ERP "
         "statistics, labels, reward model and TD3 benchmark.",
@@ -99,18 +110,22 @@ def build_parser() -> argparse.ArgumentParser:
         "ground truth in derivatives/simulation/. Same seed, same bytes.",
     )
     p.add_argument("--out", required=True, type=Path, help="dataset root to create")
-    p.add_argument("--subjects", type=int, default=2, help="number of participants (default 2)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--subjects", type=bounded(int, 1, 1000), default=2,
+                   help="number of participants, 1-1000 (default 2)")  # fmt: skip
+    p.add_argument("--seed", type=bounded(int, 0, 2**32 - 1), default=0,
+                   help="random seed, 0-4294967295 (default 0)")  # fmt: skip
     p.add_argument(
-        "--duration-s", type=float, default=360.0,
-        help="seconds per recording (default 360, the study's ~6 minutes)",
+        "--duration-s", type=bounded(float, 20, 86400), default=360.0,
+        help="seconds per recording, 20-86400 (default 360, the study's ~6 minutes)",
     )  # fmt: skip
     p.add_argument(
         "--sessions", default="all",
         help="'all' (the study's five sessions) or 'braking' (the four emergency-braking ones)",
     )  # fmt: skip
-    p.add_argument("--n-jobs", type=int, default=1, help="parallel workers (joblib)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.add_argument("--n-jobs", type=bounded(int, 1, MAX_JOBS), default=1,
+                   help=f"parallel workers (joblib), 1-{MAX_JOBS} (default 1)")  # fmt: skip
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a previous dataset written by `cogreward simulate` at --out")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_simulate)
 
@@ -151,7 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--subjects", nargs="+", default=None, help="only these subject labels")
     p.add_argument("--tasks", nargs="+", default=None, help="only these tasks")
-    p.add_argument("--n-jobs", type=int, default=1, help="parallel recordings (joblib)")
+    p.add_argument("--n-jobs", type=bounded(int, 1, MAX_JOBS), default=1,
+                   help=f"parallel recordings (joblib), 1-{MAX_JOBS} (default 1)")  # fmt: skip
     p.add_argument(
         "--scheduler",
         default=None,
@@ -183,6 +199,10 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError, KeyError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"error: {msg}", file=sys.stderr)
+        return 2
+    except PermissionError as exc:  # checked before work; this is the last line of defence
+        where = exc.filename or "the output"
+        print(f"error: {where}: permission denied: choose a writable location", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

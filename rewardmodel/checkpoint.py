@@ -45,6 +45,18 @@ _VERSION_PACKAGES = ("cognitive-reward", "numpy", "torch", "torchvision", "safet
                      "onnxruntime", "scikit-learn")  # fmt: skip
 
 
+#: Key of the safetensors header entry that records the metadata the weights were saved with.
+RECORD_KEY = "cogreward_metadata"
+#: model.json fields that are not part of that record (they describe the files themselves).
+_UNRECORDED = ("weights", "onnx")
+
+
+def _record(meta: dict) -> str:
+    """The canonical JSON of the metadata fields the weights are saved with."""
+    fields = {k: v for k, v in meta.items() if k not in _UNRECORDED}
+    return json.dumps(cio.strict_json(fields), sort_keys=True, separators=(",", ":"))
+
+
 class CheckpointError(DatasetError):
     """A reward-model folder that cannot be used: names the file and the fix."""
 
@@ -157,7 +169,8 @@ def save_model(
     model = model.eval()
     state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
     with cio.atomic_path(folder / WEIGHTS) as tmp:
-        save_file(state, str(tmp), metadata={"format": FORMAT, "model": meta["model"]})
+        save_file(state, str(tmp), metadata={"format": FORMAT, "model": meta["model"],
+                                             RECORD_KEY: _record(meta)})  # fmt: skip
     meta = dict(meta)
     meta["weights"] = {"file": WEIGHTS, "sha256": cio.sha256sum(folder / WEIGHTS)}
     if onnx:
@@ -272,14 +285,40 @@ def read_metadata(folder: str | Path) -> dict:
         raise CheckpointError(path, f"declares input {meta['input']}: expected uint8 [K, H, W]")
     if name not in MODEL_NAMES:
         raise CheckpointError(path, f"names model {name!r}, not one of {', '.join(MODEL_NAMES)}")
-    if Path(weights).name != weights:
-        raise CheckpointError(path, f"weights file {weights!r} must be a plain file name")
+    _check_file_name(folder, path, "weights.file", weights)
+    if "onnx" in meta:
+        onnx_file = meta["onnx"].get("file") if isinstance(meta["onnx"], dict) else None
+        if not isinstance(onnx_file, str):
+            raise CheckpointError(path, "onnx has no 'file': retrain, or remove the onnx entry")
+        _check_file_name(folder, path, "onnx.file", onnx_file)
+    offsets = meta.get("frame_offsets")
+    if not isinstance(offsets, list) or len(offsets) != shape[0]:
+        raise CheckpointError(
+            path, f"frame_offsets {offsets} do not give one offset per stacked frame "
+            f"(input.shape {shape}): model.json was edited; restore it or retrain",
+        )  # fmt: skip
     if meta.get("normalisation", {}).get("formula") != NORMALISATION["formula"]:
         raise CheckpointError(
             path, f"normalisation {meta.get('normalisation')} is not this toolkit's "
             f"{NORMALISATION['formula']}: retrain with this version",
         )  # fmt: skip
     return meta
+
+
+def _check_file_name(folder: Path, meta_path: Path, key: str, name: object) -> None:
+    """A file named in model.json must be a plain name that resolves inside the folder."""
+    from cogdata.safety import is_inside
+
+    if not isinstance(name, str) or not name or Path(name).name != name or name in (".", ".."):
+        raise CheckpointError(
+            meta_path, f"{key} {name!r} must be a plain file name inside the model folder: "
+            "a model folder is self-contained; restore model.json or retrain",
+        )  # fmt: skip
+    if not is_inside(folder / name, folder):
+        raise CheckpointError(
+            meta_path, f"{key} {name!r} is a link that resolves outside the model folder: "
+            "copy the file in",
+        )  # fmt: skip
 
 
 def check_expected(
@@ -385,7 +424,15 @@ def load_model(
                    frame_offsets=frame_offsets)  # fmt: skip
     weights = folder / meta["weights"]["file"]
     state = _read_state(weights, meta["weights"].get("sha256"))
+    check_weights_record(weights, meta)
     k = int(meta["input"]["shape"][0])
+    first = next((v for n, v in state.items() if v.ndim == 4), None)
+    if first is not None and int(first.shape[1]) != k:
+        raise CheckpointError(
+            folder / META, f"input.shape declares {k} stacked frames but the first convolution "
+            f"of {weights.name} takes {int(first.shape[1])}: model.json belongs to another "
+            "model; restore it or retrain",
+        )  # fmt: skip
     model = build_model(meta["model"], k)
     try:
         model.load_state_dict(state, strict=True)
@@ -394,9 +441,77 @@ def load_model(
             weights, f"does not fit model {meta['model']!r} with {k} input frames as model.json "
             f"says ({_first_line(exc)}): the metadata belongs to another checkpoint",
         ) from None  # fmt: skip
+    model.eval()
+    _dummy_forward(model, meta, folder / META)
     if "onnx" in meta and (folder / meta["onnx"]["file"]).exists():
         check_onnx(folder / meta["onnx"]["file"], meta)
-    return model.eval(), meta
+    return model, meta
+
+
+def check_weights_record(weights: Path, meta: dict) -> None:
+    """Compare model.json with the metadata recorded inside the safetensors weights.
+
+    The weights of a global-pooling CNN do not fix the frame size, so the metadata they were
+    trained with is saved in the safetensors header (:data:`RECORD_KEY`); every model.json
+    field but the file entries must equal it. Weights in a ``.pt`` file carry no such record
+    and get the structural checks only (first-layer channels, strict state dict, a forward
+    pass at the declared size).
+    """
+    if weights.suffix != ".safetensors":
+        return
+    from safetensors import safe_open
+
+    with safe_open(str(weights), framework="pt") as fh:
+        header = fh.metadata() or {}
+    meta_path = weights.with_name(META)
+    if header.get("format") != FORMAT or RECORD_KEY not in header:
+        raise CheckpointError(
+            weights, f"carries no {RECORD_KEY} record (not written by this toolkit, or by a "
+            "version before 0.1): retrain it with `cogreward train-reward`",
+        )  # fmt: skip
+    try:
+        recorded = json.loads(header[RECORD_KEY])
+    except ValueError:
+        raise CheckpointError(weights, f"its {RECORD_KEY} record is not JSON: retrain") from None
+    recorded, current = _flatten(recorded), _flatten(json.loads(_record(meta)))
+    for key in sorted(set(recorded) | set(current)):
+        if recorded.get(key) != current.get(key):
+            raise CheckpointError(
+                meta_path, f"{key} {_short(current.get(key))} differs from what the weights were "
+                f"saved with ({_short(recorded.get(key))}): model.json was edited or belongs "
+                "to another model; restore it or retrain",
+            )  # fmt: skip
+
+
+def _flatten(obj: object, prefix: str = "") -> dict:
+    """``{"input": {"shape": [..]}}`` -> ``{"input.shape": [..]}`` (lists kept whole)."""
+    if not isinstance(obj, dict):
+        return {prefix: obj}
+    out: dict = {}
+    for key, value in obj.items():
+        out.update(_flatten(value, f"{prefix}.{key}" if prefix else str(key)))
+    return out
+
+
+def _short(value: object) -> str:
+    text = json.dumps(value, sort_keys=True)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _dummy_forward(model: nn.Module, meta: dict, meta_path: Path) -> None:
+    """One forward pass at the declared input size: refuses a size the model cannot take."""
+    k, h, w = (int(s) for s in meta["input"]["shape"])
+    try:
+        with torch.inference_mode():
+            out = RewardHead(model)(torch.zeros((1, k, h, w), dtype=torch.uint8))[1]
+    except RuntimeError as exc:
+        raise CheckpointError(
+            meta_path, f"input.shape [{k}, {h}, {w}] does not fit model {meta['model']!r} "
+            f"({_first_line(exc)}): restore model.json or retrain",
+        ) from None  # fmt: skip
+    if tuple(out.shape) != (1,) or not torch.isfinite(out).all():
+        raise CheckpointError(meta_path, f"model {meta['model']!r} gives {tuple(out.shape)} "
+                                         "or non-finite logits: restore or retrain")  # fmt: skip
 
 
 def check_onnx(path: str | Path, meta: dict) -> None:
@@ -437,4 +552,8 @@ def load_onnx(folder: str | Path, **expected):
         raise CheckpointError(
             path, "checksum differs from model.json: truncated, corrupt or replaced; restore it"
         )
+    weights = folder / meta["weights"]["file"]
+    if weights.exists():  # the metadata is checked against the weights' record here too
+        _read_state(weights, meta["weights"].get("sha256"))
+        check_weights_record(weights, meta)
     return _onnx_session(path), meta

@@ -21,7 +21,10 @@ import sys
 import time
 from pathlib import Path
 
+from cogdata.safety import bounded
+
 logger = logging.getLogger("rewardmodel")
+TOOL = "cogreward train-reward"
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -37,17 +40,23 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("export_dir", type=Path, help="a labelled frame export (cogreward export)")
     p.add_argument("--out", required=True, type=Path, help="model folder to create")
-    p.add_argument("--folds", type=int, default=5, help="cross-validation folds (default 5)")
+    p.add_argument("--folds", type=bounded(int, 2, 20), default=5,
+                   help="cross-validation folds, 2-20 (default 5)")  # fmt: skip
     p.add_argument(
         "--models", default="light",
         help="comma-separated: light,resnet18,swin_t,convnext_t (default light)",
     )  # fmt: skip
-    p.add_argument("--epochs", type=int, default=40, help="max epochs per fold (default 40)")
-    p.add_argument("--patience", type=int, default=8, help="early-stopping patience (epochs)")
-    p.add_argument("--batch-size", type=int, default=32, help="stacks per step (default 32)")
-    p.add_argument("--lr", type=float, default=None, help="AdamW learning rate (default: "
-                   "per model, light 3e-3, resnet18 1e-3, swin_t/convnext_t 3e-4)")  # fmt: skip
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--epochs", type=bounded(int, 1, 10000), default=40,
+                   help="max epochs per fold, 1-10000 (default 40)")  # fmt: skip
+    p.add_argument("--patience", type=bounded(int, 1, 10000), default=8,
+                   help="early-stopping patience in epochs, 1-10000 (default 8)")  # fmt: skip
+    p.add_argument("--batch-size", type=bounded(int, 1, 4096), default=32,
+                   help="stacks per step, 1-4096 (default 32)")  # fmt: skip
+    p.add_argument("--lr", type=bounded(float, 0, 1, lo_open=True), default=None,
+                   help="AdamW learning rate, (0, 1] (default: per model, light 3e-3, resnet18 "
+                   "1e-3, swin_t/convnext_t 3e-4)")  # fmt: skip
+    p.add_argument("--seed", type=bounded(int, 0, 2**32 - 1), default=0,
+                   help="random seed, 0-4294967295 (default 0)")  # fmt: skip
     p.add_argument(
         "--shuffled-control", action="store_true",
         help="also cross-validate the light model on labels shuffled within subject "
@@ -58,7 +67,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="model trained on all subjects and exported (default light; 'none' to skip)",
     )  # fmt: skip
     p.add_argument("--no-onnx", action="store_true", help="do not write model.onnx")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a previous model folder of `cogreward train-reward` at --out "
+                   "(recognised by its provenance.json); nothing else is ever replaced")  # fmt: skip
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
     return p
@@ -83,6 +94,7 @@ def _train_reward(args: argparse.Namespace) -> int:
     from cogdata.export import FRAMES, MANIFEST, FrameExport
     from cogdata.export import META as EXPORT_META
     from cogdata.provenance import provenance
+    from cogdata.safety import check_output, check_replace, check_writable, safe_output
 
     from . import checkpoint, train
     from .models import build_model, parse_models
@@ -98,9 +110,13 @@ def _train_reward(args: argparse.Namespace) -> int:
         lr=args.lr, seed=args.seed,
     )  # fmt: skip
     progress = not args.quiet
+    inputs = [args.export_dir]
+    check_output(args.out, inputs)  # before any work: never write over the training data
+    check_writable(args.out)
+    check_replace(args.out, tool=TOOL, overwrite=args.overwrite)
     export = FrameExport(args.export_dir, verify=True)
     data = train.load_labelled(export, n_folds=args.folds)
-    with cio.atomic_dir(args.out, overwrite=args.overwrite) as tmp:
+    with safe_output(args.out, tool=TOOL, inputs=inputs, overwrite=args.overwrite) as tmp:
         cv = train.cross_validate(data, models, n_folds=args.folds, config=config,
                                   progress=progress)  # fmt: skip
         tables = [cv.table]
@@ -169,7 +185,7 @@ def _train_reward(args: argparse.Namespace) -> int:
             outputs += [checkpoint.WEIGHTS, checkpoint.META]
             outputs += [] if args.no_onnx else [checkpoint.ONNX]
         record = provenance(
-            tool="cogreward train-reward",
+            tool=TOOL,
             inputs=[export.path / n for n in (EXPORT_META, MANIFEST, FRAMES)],
             parameters={
                 "models": models,

@@ -147,7 +147,8 @@ def test_cli_exit_code_and_message_in_a_real_process(tiny_copy, tmp_path):
     proc = subprocess.run([sys.executable, "-m", "cogreward", "simulate", "--out",
                            str(tmp_path / "x"), "--subjects", "0"],
                           capture_output=True, text=True)  # fmt: skip
-    assert proc.returncode == 2 and "--subjects must be >= 1" in proc.stderr
+    assert proc.returncode == 2 and "--subjects: 0 is outside [1, 1000]" in proc.stderr
+    assert proc.stderr.count("\n") == 1
     assert not (tmp_path / "x").exists()
 
 

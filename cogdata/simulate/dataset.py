@@ -397,7 +397,12 @@ def simulate_dataset(
     config = config or SimulationConfig()
     out = Path(out)
     started = time.perf_counter()
-    with io.atomic_dir(out, overwrite=overwrite) as tmp:
+    from ..safety import safe_output
+
+    with safe_output(
+        out, tool="cogreward simulate", inputs=[], overwrite=overwrite,
+        provenance=f"derivatives/{SIMULATION_DERIVATIVE}/simulation.json",
+    ) as tmp:  # fmt: skip
         work = tmp / ".work"
         jobs = (delayed(_simulate_subject)(config, i, work) for i in range(config.n_subjects))
         results = Parallel(n_jobs=n_jobs, return_as="generator")(jobs)
