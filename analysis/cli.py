@@ -4,26 +4,38 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
+
+from cogdata.safety import bounded
 
 from .erp.epochs import DEFAULTS as EPOCH_DEFAULTS
 from .erp.labels import DEFAULTS as LABEL_DEFAULTS
 from .erp.labels import STUDY_RULE
+from .erp.run_erp import MAX_JOBS, N_PERMUTATIONS
 
 
-def _floats(text: str) -> list[float]:
+def _floats(text: str, lo: float = -5.0, hi: float = 5.0) -> list[float]:
+    """Comma-separated finite numbers within [lo, hi] (windows in s: [-5, 5])."""
     try:
-        return [float(v) for v in text.replace(",", " ").split()]
+        values = [float(v) for v in text.replace(",", " ").split()]
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: expected numbers like 0.3,0.5") from None
+    if not values or not all(math.isfinite(v) and lo <= v <= hi for v in values):
+        raise argparse.ArgumentTypeError(f"{text!r}: give numbers in [{lo:g}, {hi:g}]")
+    return values
 
 
 def _ints(text: str) -> list[int]:
+    """Comma-separated frame offsets in [-100, 100]."""
     try:
-        return [int(v) for v in text.replace(",", " ").split()]
+        values = [int(v) for v in text.replace(",", " ").split()]
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: expected integers like -2,-1,0") from None
+    if not values or not all(-100 <= v <= 100 for v in values):
+        raise argparse.ArgumentTypeError(f"{text!r}: give 1-16 integers in [-100, 100]")
+    return values
 
 
 def _names(text: str) -> list[str]:
@@ -42,8 +54,10 @@ def _add_epoch_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--event", default=EPOCH_DEFAULTS["event"], help="trial_type to epoch (default brake_onset)"
     )
-    g.add_argument("--tmin", type=float, default=EPOCH_DEFAULTS["tmin"], help="epoch start (s)")
-    g.add_argument("--tmax", type=float, default=EPOCH_DEFAULTS["tmax"], help="epoch end (s)")
+    g.add_argument("--tmin", type=bounded(float, -5, 5), default=EPOCH_DEFAULTS["tmin"],
+                   help="epoch start, s, -5 to 5 (default %(default)s)")  # fmt: skip
+    g.add_argument("--tmax", type=bounded(float, -5, 5), default=EPOCH_DEFAULTS["tmax"],
+                   help="epoch end, s, -5 to 5 (default %(default)s)")  # fmt: skip
     g.add_argument(
         "--no-gaze-check",
         action="store_true",
@@ -53,19 +67,19 @@ def _add_epoch_options(p: argparse.ArgumentParser) -> None:
         "--gaze-window",
         type=_floats,
         default=EPOCH_DEFAULTS["gaze_window_s"],
-        help="gaze window around onset, s (default -0.2,0.5)",
+        help="gaze window around onset, s, each in [-5, 5] (default -0.2,0.5)",
     )
     g.add_argument(
         "--aoi-margin-px",
-        type=float,
+        type=bounded(float, 0, 2000),
         default=EPOCH_DEFAULTS["aoi_margin_px"],
-        help="lead-vehicle AOI margin, display pixels (default 100)",
+        help="lead-vehicle AOI margin, display pixels, 0-2000 (default 100)",
     )
     g.add_argument(
         "--min-on-fraction",
-        type=float,
+        type=bounded(float, 0, 1),
         default=EPOCH_DEFAULTS["min_on_fraction"],
-        help="fraction of valid gaze samples that must be on the lead (default 0.5)",
+        help="fraction of valid gaze samples that must be on the lead, 0-1 (default 0.5)",
     )
     g.add_argument("--subjects", nargs="+", default=None, help="only these subject labels")
     g.add_argument(
@@ -219,14 +233,18 @@ def add_parsers(sub) -> None:
         default=["active", "passive"],
         help="the two conditions to compare (default active,passive)",
     )
-    p.add_argument("--n-permutations", type=int, default=10000, help="permutations (10000)")
-    p.add_argument("--seed", type=int, default=0, help="permutation seed (default 0)")
-    p.add_argument("--n-jobs", type=int, default=1, help="parallel jobs for the permutations")
+    p.add_argument("--n-permutations", type=bounded(int, *N_PERMUTATIONS), default=10000,
+                   help=f"permutations, {N_PERMUTATIONS[0]}-{N_PERMUTATIONS[1]} (default "
+                   "10000)")  # fmt: skip
+    p.add_argument("--seed", type=bounded(int, 0, 2**32 - 1), default=0,
+                   help="permutation seed, 0-4294967295 (default 0)")  # fmt: skip
+    p.add_argument("--n-jobs", type=bounded(int, 1, MAX_JOBS), default=1,
+                   help=f"parallel permutation jobs, 1-{MAX_JOBS} (default 1)")  # fmt: skip
     p.add_argument(
         "--latency-window",
         type=_floats,
         default=[0.25, 0.6],
-        help="P3 peak window, s (default 0.25,0.6)",
+        help="P3 peak window, s, each in [-5, 5] (default 0.25,0.6)",
     )
     p.add_argument(
         "--no-spatial", action="store_true", help="skip the spatio-temporal test over all channels"
@@ -262,13 +280,15 @@ def add_parsers(sub) -> None:
         default=None,
         help="ERP measure (default mean)",
     )
-    p.add_argument("--window", type=_floats, default=None, help="measure window, s (0.3,0.5)")
-    p.add_argument("--moving-average", type=int, default=None, help="samples (default 20)")
+    p.add_argument("--window", type=_floats, default=None,
+                   help="measure window, s, each in [-5, 5] (default 0.3,0.5)")  # fmt: skip
+    p.add_argument("--moving-average", type=bounded(int, 1, 1000), default=None,
+                   help="samples, 1-1000 (default 20)")  # fmt: skip
     p.add_argument(
         "--threshold-uv",
-        type=float,
+        type=bounded(float, -1000, 1000),
         default=None,
-        help="fixed threshold in uV (implies --no-balance unless --balance)",
+        help="fixed threshold in uV, -1000 to 1000 (implies --no-balance unless --balance)",
     )
     p.add_argument(
         "--balance",
@@ -304,14 +324,21 @@ def add_parsers(sub) -> None:
         "--offsets",
         type=_ints,
         default=[-2, -1, 0],
-        help="frames per stack relative to the frame at onset (default -2,-1,0)",
+        help="frames per stack relative to the frame at onset, 1-16 distinct integers in "
+        "[-100, 100] (default -2,-1,0)",
     )
     p.add_argument(
         "--unlabelled-every-s",
-        type=float,
+        type=bounded(float, 0, 3600),
         default=2.0,
-        help="one unlabelled stack every N s away from onsets; 0 = none (default 2)",
+        help="one unlabelled stack every N s away from onsets, 0 (none) or 0.1-3600 (default 2)",
     )
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a previous export of `cogreward export` at --out (recognised by its "
+        "provenance.json); nothing else is replaced. --out may not be, contain or lie inside "
+        "the dataset (except under ROOT/derivatives/) or the labels table",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_export)

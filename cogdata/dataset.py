@@ -71,7 +71,7 @@ def _eeglab_data_name(path: Path) -> str | None:
         eeg = _check_load_mat(str(path), None)
     except Exception as exc:  # noqa: BLE001 - scipy/h5py raise many types for broken files
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise DatasetError(path, f"cannot be read as an EEGLAB file ({msg}): re-export it") from None
+        raise DatasetError(path, f"cannot be read as EEGLAB ({msg}): re-export it") from None
     value = eeg.get("data")
     if isinstance(value, str) and value.strip() and Path(value).name != path.name:
         return value.strip()

@@ -217,7 +217,8 @@ def read_physio(tsv_path: str | Path, json_path: str | Path) -> tuple[pd.DataFra
             keep_default_na=False, compression="gzip" if tsv_path.suffix == ".gz" else None,
         )  # fmt: skip
     except (OSError, EOFError, pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise DatasetError(tsv_path, f"cannot be read ({_first_line(exc)}): regenerate it") from None
+        msg = _first_line(exc)
+        raise DatasetError(tsv_path, f"cannot be read ({msg}): regenerate it") from None
     except pd.errors.EmptyDataError:
         df = pd.DataFrame(columns=range(len(columns)))
     if df.shape[1] != len(columns):

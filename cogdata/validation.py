@@ -235,7 +235,6 @@ def _check_events(col: _Collector, path: Path, ev: pd.DataFrame, duration: float
 
 
 def _check_recording(col: _Collector, rec: Recording, *, read_signals: bool) -> None:
-    root = rec.root
     duration = _guarded(col, rec.eeg_file, _check_eeg, col, rec, read_signals=read_signals)
     _guarded(col, rec.eeg_file, _check_streams, col, rec, duration)
 

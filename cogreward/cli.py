@@ -124,8 +124,11 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     p.add_argument("--n-jobs", type=bounded(int, 1, MAX_JOBS), default=1,
                    help=f"parallel workers (joblib), 1-{MAX_JOBS} (default 1)")  # fmt: skip
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace a previous dataset written by `cogreward simulate` at --out")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a previous dataset written by `cogreward simulate` at --out",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_simulate)
 

@@ -69,7 +69,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-onnx", action="store_true", help="do not write model.onnx")
     p.add_argument("--overwrite", action="store_true",
                    help="replace a previous model folder of `cogreward train-reward` at --out "
-                   "(recognised by its provenance.json); nothing else is ever replaced")  # fmt: skip
+                   "(recognised by its provenance.json); nothing else is replaced")  # fmt: skip
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
     return p

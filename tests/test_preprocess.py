@@ -133,7 +133,7 @@ def test_sigkill_mid_recording_then_resume(pp_root, tmp_path):
     outcomes = preprocess_dataset(copy, _fast_config(), report=False)
     assert [o.status for o in outcomes] == ["cached", "done"]
     assert _digests(copy) == _digests(pp_root)
-    assert not list((copy / "derivatives" / PIPELINE).rglob(".tmp-*"))
+    assert not list((copy / "derivatives" / PIPELINE).rglob(".*.partial-*"))  # owner killed
 
 
 def test_config_errors_name_the_setting(tmp_path):

@@ -125,7 +125,7 @@ def test_outputs_and_metadata(export_dir, trained):
                  "folds.json", "model.safetensors", "model.json", "model.onnx",
                  "provenance.json"):  # fmt: skip
         assert (trained / name).is_file(), name
-    assert not list(trained.parent.glob(".*partial"))
+    assert not list(trained.parent.glob(".*partial*")) and not list(trained.parent.glob(".*lock"))
     meta = json.loads((trained / "model.json").read_text())
     export_meta = FrameExport(export_dir).meta
     assert meta["input"] == {**meta["input"], "shape": [3, 45, 80], "dtype": "uint8"}

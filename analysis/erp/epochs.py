@@ -2,6 +2,12 @@
 
 A trial is dropped, in this order (each trial gets the first reason that applies):
 
+``duplicate``
+    ``events.tsv`` lists the same event (onset and ``trial_type``) again: the first row is the
+    trial, each copy is counted here and never epoched or labelled (``cogreward validate``
+    reports the copies). Two different onsets with one trial number, or a trial number that is
+    not a whole number, are refused: the trial number is how labels find their trial.
+
 ``gaze``
     the driver was not looking at the lead vehicle around onset. The lead vehicle's area of
     interest (AOI) at each gaze sample is the bounding box of the ``lead_vehicle`` pixels of the
@@ -57,7 +63,7 @@ DEFAULTS = {
     "min_on_fraction": 0.5,
     "lead_class": SEMANTIC_CLASSES["lead_vehicle"],
 }
-DROP_REASONS = ("gaze", "artifact", "edge")
+DROP_REASONS = ("duplicate", "gaze", "artifact", "edge")
 #: Metadata columns every epoch carries (besides the events.tsv columns).
 ENTITY_COLUMNS = ("subject", "task", "acq", "run", "control", "lighting")
 
@@ -240,8 +246,10 @@ def recording_epochs(
         trials[col] = value
     if "trial" not in trials.columns:
         trials["trial"] = np.arange(1, len(trials) + 1)
+    duplicate = trials.duplicated(subset=["onset"], keep="first").to_numpy()
+    trials["trial"] = _trial_numbers(rec, trials, duplicate)
     trials["kept"] = False
-    trials["drop_reason"] = ""
+    trials["drop_reason"] = np.where(duplicate, "duplicate", "")
     trials["gaze_checked"] = False
     trials["gaze_on_lead"] = np.nan
     trials["gaze_fraction"] = np.nan
@@ -265,7 +273,8 @@ def recording_epochs(
             trials["gaze_checked"] = True
             trials["gaze_on_lead"] = gaze["gaze_on_lead"].to_numpy()
             trials["gaze_fraction"] = gaze["gaze_fraction"].to_numpy()
-            trials.loc[~gaze["gaze_on_lead"].to_numpy(), "drop_reason"] = "gaze"
+            off_lead = ~gaze["gaze_on_lead"].to_numpy() & ~duplicate
+            trials.loc[off_lead, "drop_reason"] = "gaze"
 
     if raw is None:
         raw = load_raw(rec, source)
@@ -345,6 +354,23 @@ def dataset_epochs(
             else all_epochs[0]
         )
     return combined, table
+
+
+def _trial_numbers(rec: Recording, trials: pd.DataFrame, duplicate: np.ndarray) -> np.ndarray:
+    """The ``trial`` column as whole numbers, one per distinct trial; refused otherwise."""
+    path = rec.key.sidecar_path(rec.root, "events", ".tsv")
+    numbers = pd.to_numeric(trials["trial"], errors="coerce").to_numpy(dtype=float)
+    bad = ~np.isfinite(numbers) | (np.mod(numbers, 1) != 0)
+    if bad.any():
+        value = trials["trial"].iloc[int(np.flatnonzero(bad)[0])]
+        raise DatasetError(path, f"trial {value!r} is not a whole number: number the trials "
+                                 "1, 2, ... (one per brake onset)")  # fmt: skip
+    distinct = pd.Series(numbers[~duplicate])
+    if distinct.duplicated().any():
+        value = int(distinct[distinct.duplicated()].iloc[0])
+        raise DatasetError(path, f"trial {value} is numbered twice at different onsets: give "
+                                 "every trial its own number")  # fmt: skip
+    return numbers.astype(np.int64)
 
 
 def drop_counts(trials: pd.DataFrame) -> pd.DataFrame:

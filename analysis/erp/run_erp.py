@@ -12,9 +12,16 @@ from pathlib import Path
 
 from cogdata import io as cio
 from cogdata.provenance import provenance
+from cogdata.safety import check_writable, output_lock
 
+from ..checks import check_number
 from . import epochs as ep_mod
 from .outputs import TRIAL_KEYS, epoch_inputs, out_dir, trial_counts, write_description
+
+#: Allowed range of the permutation count (MNE builds the permutations in memory).
+N_PERMUTATIONS = (100, 100_000)
+#: Most parallel jobs.
+MAX_JOBS = 256
 
 
 def run_erp(
@@ -35,19 +42,42 @@ def run_erp(
 ) -> dict:
     """Epoch, test and plot; write ``derivatives/erp/`` (stats.json, trials.tsv, figures/,
     provenance.json). Returns the stats dict (plus ``_summary_lines`` for the console).
+
+    Every parameter is checked before any work (``n_permutations`` in
+    :data:`N_PERMUTATIONS`: MNE holds each permutation of the trials in memory, about
+    1.6 GB at the upper bound with 2000 trials).
     """
+    started = time.perf_counter()
+    root = Path(root)
+    params = {**ep_mod.DEFAULTS, **dict(epoch_params or {})}
+    check_number("--n-permutations", n_permutations, low=N_PERMUTATIONS[0],
+                 high=N_PERMUTATIONS[1], integer=True)  # fmt: skip
+    check_number("--n-jobs", n_jobs, low=1, high=MAX_JOBS, integer=True)
+    check_number("--seed", seed, low=0, high=2**32 - 1, integer=True)
+    if len(latency_window) != 2 or latency_window[0] >= latency_window[1]:
+        raise ValueError(
+            f"--latency-window {list(latency_window)}: give start,stop with start<stop"
+        )
+    for value in latency_window:
+        check_number("--latency-window", value, low=-5.0, high=5.0, hint=" (s)")
+    dest = out_dir(root)
+    check_writable(dest, option="derivatives/erp")
+    with output_lock(dest / "stats.json", what="`cogreward erp`"):
+        return _run_erp(
+            root, params, channels, condition_column, conditions, n_permutations, seed, n_jobs,
+            latency_window, subjects, task, spatial, progress, started,
+        )  # fmt: skip
+
+
+def _run_erp(
+    root, params, channels, condition_column, conditions, n_permutations, seed, n_jobs,
+    latency_window, subjects, task, spatial, progress, started,
+) -> dict:  # fmt: skip
     import matplotlib.pyplot as plt
 
     from .figures import erp_figures, save_figures
     from .stats import erp_statistics, write_stats
 
-    started = time.perf_counter()
-    root = Path(root)
-    params = {**ep_mod.DEFAULTS, **dict(epoch_params or {})}
-    if len(latency_window) != 2 or latency_window[0] >= latency_window[1]:
-        raise ValueError(
-            f"--latency-window {list(latency_window)}: give start,stop with start<stop"
-        )
     if len(conditions) != 2:
         raise ValueError(f"--conditions {list(conditions)}: give exactly two conditions")
     epochs, trials = ep_mod.dataset_epochs(
@@ -82,6 +112,7 @@ def run_erp(
     # the per-trial table: every trial (kept or dropped, with the reason), with the latencies
     lat_cols = [c for c in table.columns if c == "p3_latency_s" or c.startswith("mean_uv_")]
     full = trials.merge(table[[*TRIAL_KEYS, *lat_cols]], on=list(TRIAL_KEYS), how="left")
+    full.loc[~full["kept"].astype(bool), lat_cols] = float("nan")  # duplicates share a number
     full = full.rename(columns={"onset": "onset_s"}).drop(
         columns=["sample", "value", "duration", "trial_type"], errors="ignore"
     )

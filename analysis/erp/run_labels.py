@@ -17,6 +17,7 @@ import pandas as pd
 
 from cogdata import io as cio
 from cogdata.provenance import provenance
+from cogdata.safety import check_writable, output_lock
 
 from . import epochs as ep_mod
 from . import labels as lab
@@ -47,6 +48,12 @@ def run_labels(
     root = Path(root)
     params = {**ep_mod.DEFAULTS, **dict(epoch_params or {})}
     rule = lab.check_rule(rule or {})
+    check_writable(out_dir(root), option="derivatives/erp")
+    with output_lock(out_dir(root) / "labels.tsv", what="`cogreward labels`"):
+        return _run_labels(root, params, rule, subjects, task, progress, started)
+
+
+def _run_labels(root, params, rule, subjects, task, progress, started) -> dict:
     epochs, trials = ep_mod.dataset_epochs(
         root, subjects=subjects, task=task, progress=progress, **params
     )
@@ -60,7 +67,9 @@ def run_labels(
     keep_cols = [*TRIAL_KEYS, "measure_uv", "label"]
     merged = trials.merge(table[keep_cols], on=list(TRIAL_KEYS), how="left")
     merged = merged.rename(columns={"onset": "onset_s"})
-    merged["label"] = merged["label"].fillna("n/a")
+    not_kept = ~merged["kept"].astype(bool)  # a duplicated event shares its trial's number
+    merged.loc[not_kept, "measure_uv"] = float("nan")
+    merged["label"] = merged["label"].where(~not_kept, None).fillna("n/a")
     columns = [
         *TRIAL_KEYS, "control", "lighting", "onset_s", "reaction_time", "kept", "drop_reason",
         "gaze_checked", "gaze_on_lead", "gaze_fraction", "measure_uv", "label",

@@ -30,7 +30,6 @@ import json
 import logging
 import os
 import shutil
-import tempfile
 import time
 import traceback
 from dataclasses import asdict, dataclass, field
@@ -39,6 +38,7 @@ from pathlib import Path
 from cogdata import Dataset, DatasetError, RecordingKey
 from cogdata import io as cio
 from cogdata.provenance import package_versions
+from cogdata.safety import check_writable, make_temp_dir, output_lock, remove_stale, temp_prefix
 
 from ..checks import one_line
 from .config import config_hash, dump_config
@@ -79,17 +79,12 @@ def output_paths(root: Path, key: RecordingKey, *, report: bool = True) -> dict[
 
 
 def input_files(rec) -> list[Path]:
-    """The files a recording's cleaning depends on (data, header, sidecars, positions)."""
-    files = [rec.eeg_file]
-    if rec.eeg_file.suffix == ".vhdr":
-        files += [rec.data_file, rec.eeg_file.with_suffix(".vmrk")]
-    elif rec.eeg_file.suffix == ".set" and rec.eeg_file.with_suffix(".fdt").exists():
-        files.append(rec.eeg_file.with_suffix(".fdt"))
-    for suffix, ext in (("eeg", ".json"), ("channels", ".tsv")):
-        files.append(rec.key.sidecar_path(rec.root, suffix, ext))
-    files += sorted(rec.eeg_file.parent.glob(f"sub-{rec.subject}*_electrodes.tsv"))
-    files += sorted(rec.eeg_file.parent.glob(f"sub-{rec.subject}*_coordsystem.json"))
-    return [f for f in files if f.exists()]
+    """Every file a recording's cleaning reads: the EEG header and the data and marker files
+    it names, the sidecars mne-bids reads with it (eeg.json, channels, electrodes,
+    coordsystem, events, scans). Each resolves inside the dataset root (the loader refuses a
+    header or link pointing outside it), and each is in the cache key and the provenance.
+    """
+    return rec.eeg_files()
 
 
 def cache_key(inputs: list[tuple[str, str]], config: dict) -> str:
@@ -147,9 +142,6 @@ def preprocess_recording(
     one-line ``error`` naming the recording and what to fix.
     """
     import mne
-    from threadpoolctl import threadpool_limits
-
-    from .clean import clean_raw
 
     mne.set_log_level("ERROR")
     started = time.perf_counter()
@@ -168,52 +160,12 @@ def preprocess_recording(
             return Outcome(label, "cached", outputs={k: str(v) for k, v in paths.items()})
         out_dir = paths["clean"].parent
         out_dir.mkdir(parents=True, exist_ok=True)
-        # temporary folders are named after the recording (so parallel workers on other
-        # recordings of the same subject never touch each other's)
-        tmp_prefix = f".tmp-{paths['clean'].name.removesuffix('_desc-clean_eeg.fif')}-"
-        for stale in out_dir.glob(f"{tmp_prefix}*"):
-            shutil.rmtree(stale, ignore_errors=True)  # left by a killed run
-        raw = rec.eeg(preload=True)
-        # One BLAS/OpenMP thread per recording: results are then bit-identical whether a
-        # recording runs serially, in a joblib worker or on a Dask worker (multi-threaded BLAS
-        # sums in a different order). Parallelism comes from running recordings side by side.
-        with threadpool_limits(limits=1):
-            clean, log, extras = clean_raw(raw, config, recording=label)
-        _canonical_annotations(clean)
-        tmp_dir = Path(tempfile.mkdtemp(prefix=tmp_prefix, dir=out_dir))
-        try:
-            clean.save(tmp_dir / paths["clean"].name, overwrite=True, verbose=False)
-            cio.write_json(tmp_dir / paths["log"].name, log)
-            cio.write_text(tmp_dir / paths["config"].name, dump_config(config))
-            if report:
-                from .report import make_report
-
-                make_report(
-                    raw_before=extras["raw_before"],
-                    raw_after=clean,
-                    log=log,
-                    extras=extras,
-                    title=label,
-                    path=tmp_dir / paths["report"].name,
-                )
-            provenance = {
-                "tool": "cogreward preprocess",
-                "tool_version": package_versions().get("cognitive-reward", "unknown"),
-                "command": "preprocess",
-                "inputs": [{"path": p, "sha256": d} for p, d in digests],
-                "parameters": config,
-                "versions": package_versions(),
-                "seed": config.get("ica", {}).get("random_state"),
-                "duration_s": round(time.perf_counter() - started, 3),
-                "cache_key": ckey,
-                "config_sha256": config_hash(config),
-                "stages": log.get("stages", []),
-                "outputs": {k: v.name for k, v in paths.items() if k != "provenance"},
-            }
-            cio.write_json(tmp_dir / paths["provenance"].name, provenance)
-            _commit(tmp_dir, paths)
-        finally:
-            shutil.rmtree(tmp_dir, ignore_errors=True)
+        # one run at a time per recording: a second run on the same recording is refused
+        # (it fails with a one-line reason) instead of racing the first
+        with output_lock(paths["clean"], what="`cogreward preprocess`"):
+            if not force and is_up_to_date(paths, ckey):  # finished while we waited
+                return Outcome(label, "cached", outputs={k: str(v) for k, v in paths.items()})
+            _clean_and_write(rec, paths, config, digests, ckey, report, started)
         return Outcome(
             label,
             "done",
@@ -236,6 +188,61 @@ def preprocess_recording(
             error=f"{label}: {type(exc).__name__}: {one_line(exc)}",
             seconds=time.perf_counter() - started,
         )
+
+
+def _clean_and_write(rec, paths, config, digests, ckey, report, started) -> None:
+    """Clean one recording and move its outputs into place (the caller holds its lock)."""
+    from threadpoolctl import threadpool_limits
+
+    from .clean import clean_raw
+
+    label = rec.key.label
+    out_dir = paths["clean"].parent
+    # temporary folders are named after the recording and their owner's pid: one left by a
+    # killed run is removed, one of a live run (another process) never is
+    stem = paths["clean"].name.removesuffix("_desc-clean_eeg.fif")
+    remove_stale(out_dir, temp_prefix(stem))
+    raw = rec.eeg(preload=True)
+    # One BLAS/OpenMP thread per recording: results are then bit-identical whether a
+    # recording runs serially, in a joblib worker or on a Dask worker (multi-threaded BLAS
+    # sums in a different order). Parallelism comes from running recordings side by side.
+    with threadpool_limits(limits=1):
+        clean, log, extras = clean_raw(raw, config, recording=label)
+    _canonical_annotations(clean)
+    tmp_dir = make_temp_dir(out_dir, stem)
+    try:
+        clean.save(tmp_dir / paths["clean"].name, overwrite=True, verbose=False)
+        cio.write_json(tmp_dir / paths["log"].name, log)
+        cio.write_text(tmp_dir / paths["config"].name, dump_config(config))
+        if report:
+            from .report import make_report
+
+            make_report(
+                raw_before=extras["raw_before"],
+                raw_after=clean,
+                log=log,
+                extras=extras,
+                title=label,
+                path=tmp_dir / paths["report"].name,
+            )
+        provenance = {
+            "tool": "cogreward preprocess",
+            "tool_version": package_versions().get("cognitive-reward", "unknown"),
+            "command": "preprocess",
+            "inputs": [{"path": p, "sha256": d} for p, d in digests],
+            "parameters": config,
+            "versions": package_versions(),
+            "seed": config.get("ica", {}).get("random_state"),
+            "duration_s": round(time.perf_counter() - started, 3),
+            "cache_key": ckey,
+            "config_sha256": config_hash(config),
+            "stages": log.get("stages", []),
+            "outputs": {k: v.name for k, v in paths.items() if k != "provenance"},
+        }
+        cio.write_json(tmp_dir / paths["provenance"].name, provenance)
+        _commit(tmp_dir, paths)
+    finally:
+        shutil.rmtree(tmp_dir, ignore_errors=True)
 
 
 def _write_derivative_description(root: Path) -> None:
@@ -300,6 +307,7 @@ def preprocess_dataset(
         recs = [r for r in recs if r.task in tasks]
     if not recs:
         raise ValueError(f"{root}: no recordings match subjects={subjects} tasks={tasks}")
+    check_writable(root / "derivatives" / PIPELINE, option="derivatives/" + PIPELINE)
     _write_derivative_description(root)
     jobs = [asdict(r.key) for r in recs]
     if scheduler is not None:
