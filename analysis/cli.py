@@ -138,6 +138,11 @@ def _cmd_labels(args: argparse.Namespace) -> int:
     print(
         f"trials: {n['total']} total, {n['kept']} kept, {n['dropped_gaze']} dropped (gaze), "
         f"{n['dropped_artifact']} dropped (artifact), {n['dropped_edge']} dropped (edge)"
+        + (
+            f", {n['dropped_duplicate']} dropped (duplicate event)"
+            if n.get("dropped_duplicate")
+            else ""
+        )  # fmt: skip
     )
     for subject in summary.get("subjects_without_kept_trials", []):
         print(f"warning: sub-{subject} has no kept trial: it has no labels", file=sys.stderr)

@@ -249,6 +249,10 @@ def output_lock(out: str | Path, *, what: str | None = None) -> Iterator[None]:
     """
     out = Path(out).absolute()
     lock_path = out.with_name(f".{out.name}.lock")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(out, f"cannot create {out.parent} ({exc.strerror})") from None
     while True:
         fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
         try:

@@ -159,6 +159,7 @@ def _summary_lines(stats: Mapping, dest: Path) -> list[str]:
     lines.append(
         f"trials: {n.get('kept')} kept, {n.get('dropped_gaze')} dropped (gaze), "
         f"{n.get('dropped_artifact')} dropped (artifact), {n.get('dropped_edge', 0)} (edge)"
+        + (f", {n['dropped_duplicate']} (duplicate event)" if n.get("dropped_duplicate") else "")
     )
     ct = stats.get("cluster_test", {})
     sig = [c for c in ct.get("clusters", []) if c.get("p") is not None and c["p"] < 0.05]

@@ -1,0 +1,828 @@
+"""Hostile and careless input (issue 13): no command destroys an input, reads outside the
+dataset, trusts a sidecar blindly, takes an unbounded number, or leaves a half-written output.
+
+One parametrised test per command family. Every case asserts the exit code, one line naming
+the file or the option, no traceback, every input byte-identical afterwards (a digest of each
+input tree before and after) and nothing left behind beside the output. Each case failed on
+the code before issue 13 (most exited 0 after destroying or misreading something).
+"""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from cogdata import Dataset, DatasetError
+from cogreward.cli import main
+
+REC = "sub-01_task-emergencybraking_acq-day_run-1"
+
+
+# -- helpers ---------------------------------------------------------------------------------
+def tree_digest(*paths: Path) -> dict[str, str]:
+    """SHA-256 of every file (and the target of every link) under ``paths``."""
+    out: dict[str, str] = {}
+    for top in paths:
+        top = Path(top)
+        if top.is_symlink() or top.is_file():
+            entries = [top]
+        elif top.is_dir():
+            entries = [Path(d) / f for d, dirs, files in os.walk(top) for f in dirs + files]
+        else:
+            out[str(top)] = "absent"
+            continue
+        for p in entries:
+            if p.is_symlink():
+                out[str(p)] = "link:" + os.readlink(p)
+            elif p.is_file():
+                out[str(p)] = hashlib.sha256(p.read_bytes()).hexdigest()
+            elif p.is_dir():
+                out[str(p)] = "dir"
+    return out
+
+
+def listing(folder: Path) -> list[str]:
+    return sorted(p.name for p in Path(folder).iterdir())
+
+
+def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
+    """``cogreward ARGS`` in this process: (exit code, stdout, stderr)."""
+    capsys.readouterr()
+    try:
+        code = main([str(a) for a in args])
+    except SystemExit as exc:  # argparse
+        code = exc.code if isinstance(exc.code, int) else 2
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def error_lines(err: str) -> list[str]:
+    """stderr lines, without warnings the libraries print."""
+    return [line for line in err.splitlines() if line.strip() and "Warning" not in line]
+
+
+def events_path(root: Path) -> Path:
+    return root / "sub-01" / "eeg" / f"{REC}_events.tsv"
+
+
+def eeg_path(root: Path, suffix: str) -> Path:
+    return root / "sub-01" / "eeg" / f"{REC}_{suffix}"
+
+
+def edit_header(root: Path, key: str, value: str) -> None:
+    path = eeg_path(root, "eeg.vhdr")
+    lines = path.read_text().splitlines()
+    lines = [f"{key}={value}" if line.startswith(f"{key}=") else line for line in lines]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def edit_json(path: Path, **changes) -> None:
+    meta = json.loads(path.read_text())
+    meta.update(changes)
+    path.write_text(json.dumps(meta))
+
+
+def edit_events(root: Path, edit: Callable[[pd.DataFrame], pd.DataFrame]) -> None:
+    path = events_path(root)
+    ev = pd.read_csv(path, sep="\t", keep_default_na=False, dtype=str)
+    edit(ev).to_csv(path, sep="\t", index=False)
+
+
+def recording(root: Path):
+    return Dataset(root).recording(subject="01", task="emergencybraking", acq="day", run=1)
+
+
+@pytest.fixture()
+def outside(tmp_path) -> Path:
+    """A folder beside the dataset copy: files a hostile dataset points at."""
+    folder = tmp_path / "outside"
+    folder.mkdir()
+    return folder
+
+
+@pytest.fixture()
+def read_only(tmp_path):
+    """Make a folder unwritable (chmod, or the immutable flag when running as root)."""
+    made: list[Path] = []
+
+    def make(folder: Path) -> Path:
+        folder.mkdir(parents=True, exist_ok=True)
+        folder.chmod(0o555)
+        if os.access(folder, os.W_OK):  # root ignores the mode bits
+            folder.chmod(0o755)
+            proc = subprocess.run(["chattr", "+i", str(folder)], capture_output=True)
+            if proc.returncode != 0:
+                pytest.skip("cannot make a folder read-only here (root without chattr +i)")
+        made.append(folder)
+        return folder
+
+    yield make
+    for folder in made:
+        subprocess.run(["chattr", "-i", str(folder)], capture_output=True)
+        folder.chmod(0o755)
+
+
+# -- shared fixtures: a small labelled export and a model trained on it, once per session ----
+@pytest.fixture(scope="session")
+def pair_root(tmp_path_factory) -> Path:
+    """Two participants (the cross-validation needs two), braking sessions, 30 s each."""
+    from cogdata.simulate import SimulationConfig, simulate_dataset
+
+    root = tmp_path_factory.mktemp("hostile-pair") / "dataset"
+    simulate_dataset(
+        root, SimulationConfig(n_subjects=2, seed=5, duration_s=30.0, sessions="braking")
+    )
+    return root
+
+
+@pytest.fixture(scope="session")
+def pair_labels(pair_root, tmp_path_factory) -> Path:
+    from reward_export import truth_labels
+
+    path = tmp_path_factory.mktemp("hostile-labels") / "labels.tsv"
+    truth_labels(pair_root).to_csv(path, sep="\t", index=False, na_rep="n/a")
+    return path
+
+
+@pytest.fixture(scope="session")
+def pair_export(pair_root, pair_labels, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("hostile-export") / "export"
+    assert main(["export", str(pair_root), "--labels", str(pair_labels), "--out", str(out),
+                 "-q"]) == 0  # fmt: skip
+    return out
+
+
+@pytest.fixture(scope="session")
+def pair_model(pair_export, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("hostile-model") / "model"
+    args = ["train-reward", str(pair_export), "--out", str(out), "--folds", "2", "--epochs",
+            "1", "-q"]  # fmt: skip
+    assert main(args) == 0
+    return out
+
+
+@pytest.fixture()
+def labels_copy(tiny_root, tmp_path) -> Path:
+    """The truth labels of the tiny dataset, in a file outside it."""
+    from reward_export import truth_labels
+
+    path = tmp_path / "labels" / "labels.tsv"
+    path.parent.mkdir()
+    truth_labels(tiny_root).to_csv(path, sep="\t", index=False, na_rep="n/a")
+    return path
+
+
+# -- validate and the loader -----------------------------------------------------------------
+@dataclass
+class DatasetCase:
+    """A broken dataset: ``breaker(root, outside)`` breaks it and returns the file name that
+    ``validate`` must report; ``loader(root)`` (optional) must raise a DatasetError naming it."""
+
+    breaker: Callable[[Path, Path], str]
+    loader: Callable | None = None
+
+
+def _datafile_outside(root: Path, outside: Path) -> str:
+    shutil.copy(eeg_path(root, "eeg.eeg"), outside / "x.eeg")
+    edit_header(root, "DataFile", "../../../outside/x.eeg")
+    return f"{REC}_eeg.vhdr"
+
+
+def _datafile_etc_passwd(root: Path, outside: Path) -> str:
+    edit_header(root, "DataFile", "../../../../../../../../../etc/passwd")
+    return f"{REC}_eeg.vhdr"
+
+
+def _datafile_absolute(root: Path, outside: Path) -> str:
+    shutil.copy(eeg_path(root, "eeg.eeg"), outside / "x.eeg")
+    edit_header(root, "DataFile", str(outside / "x.eeg"))
+    return f"{REC}_eeg.vhdr"
+
+
+def _markerfile_outside(root: Path, outside: Path) -> str:
+    shutil.copy(eeg_path(root, "eeg.vmrk"), outside / "x.vmrk")
+    edit_header(root, "MarkerFile", "../../../outside/x.vmrk")
+    return f"{REC}_eeg.vhdr"
+
+
+def _eeg_link_outside(root: Path, outside: Path) -> str:
+    data = eeg_path(root, "eeg.eeg")
+    shutil.move(data, outside / "x.eeg")
+    data.symlink_to(outside / "x.eeg")
+    return data.name
+
+
+def _events_link_outside(root: Path, outside: Path) -> str:
+    path = events_path(root)
+    shutil.move(path, outside / "events.tsv")
+    path.symlink_to(outside / "events.tsv")
+    return path.name
+
+
+def _physio_columns(root: Path, columns: list[str]) -> str:
+    path = eeg_path(root, "recording-eye1_physio.json")
+    edit_json(path, Columns=columns)
+    return f"{REC}_recording-eye1_physio.tsv.gz"
+
+
+def _physio_fewer_names(root: Path, outside: Path) -> str:
+    return _physio_columns(root, ["timestamp", "x_coordinate", "y_coordinate"])
+
+
+def _physio_more_names(root: Path, outside: Path) -> str:
+    return _physio_columns(root, ["timestamp", "x_coordinate", "y_coordinate", "pupil_size",
+                                  "blink"])  # fmt: skip
+
+
+def _physio_name_twice(root: Path, outside: Path) -> str:
+    _physio_columns(root, ["timestamp", "x_coordinate", "x_coordinate", "pupil_size"])
+    return f"{REC}_recording-eye1_physio.json"
+
+
+def _vehicle_fewer_names(root: Path, outside: Path) -> str:
+    path = root / "sub-01" / "beh" / f"{REC}_recording-vehicle_physio.json"
+    columns = json.loads(path.read_text())["Columns"]
+    edit_json(path, Columns=columns[:-1])
+    return f"{REC}_recording-vehicle_physio.tsv.gz"
+
+
+def _duplicated_event(root: Path, outside: Path) -> str:
+    edit_events(root, lambda ev: pd.concat([ev.iloc[:1], ev]).reset_index(drop=True))
+    return events_path(root).name
+
+
+def _onset_na(root: Path, outside: Path) -> str:
+    def edit(ev):
+        ev.loc[2, "onset"] = "n/a"
+        return ev
+
+    edit_events(root, edit)
+    return events_path(root).name
+
+
+def _onset_text(root: Path, outside: Path) -> str:
+    def edit(ev):
+        ev.loc[0, "onset"] = "soon"
+        return ev
+
+    edit_events(root, edit)
+    return events_path(root).name
+
+
+def _trial_fraction(root: Path, outside: Path) -> str:
+    def edit(ev):
+        ev.loc[0, "trial"] = "1.5"
+        return ev
+
+    edit_events(root, edit)
+    return events_path(root).name
+
+
+def _onset_negative(root: Path, outside: Path) -> str:
+    def edit(ev):
+        ev.loc[0, "onset"] = "-3.0"
+        return ev
+
+    edit_events(root, edit)
+    return events_path(root).name
+
+
+def _duration_text(root: Path, outside: Path) -> str:
+    edit_json(eeg_path(root, "eeg.json"), RecordingDuration="sixty")
+    return f"{REC}_eeg.json"
+
+
+def _sfreq_text(root: Path, outside: Path) -> str:
+    edit_json(eeg_path(root, "eeg.json"), SamplingFrequency="fast")
+    return f"{REC}_eeg.json"
+
+
+def _frame_onset_text(root: Path, outside: Path) -> str:
+    path = root / "sub-01" / "scene" / f"{REC}_frames.tsv"
+    index = pd.read_csv(path, sep="\t", dtype=str)
+    index.loc[3, "onset"] = "later"
+    index.to_csv(path, sep="\t", index=False)
+    return path.name
+
+
+def _eeg_raises(root: Path):
+    recording(root).eeg()
+
+
+def _gaze_raises(root: Path):
+    recording(root).gaze()
+
+
+def _vehicle_raises(root: Path):
+    recording(root).vehicle()
+
+
+def _events_raise(root: Path):
+    recording(root).events()
+
+
+def _frames_raise(root: Path):
+    recording(root).frame_times()
+
+
+DATASET_CASES = {
+    "datafile_outside": DatasetCase(_datafile_outside, _eeg_raises),
+    "datafile_etc_passwd": DatasetCase(_datafile_etc_passwd, _eeg_raises),
+    "datafile_absolute": DatasetCase(_datafile_absolute, _eeg_raises),
+    "markerfile_outside": DatasetCase(_markerfile_outside, _eeg_raises),
+    "eeg_link_outside": DatasetCase(_eeg_link_outside, _eeg_raises),
+    "events_link_outside": DatasetCase(_events_link_outside, _events_raise),
+    "physio_fewer_names": DatasetCase(_physio_fewer_names, _gaze_raises),
+    "physio_more_names": DatasetCase(_physio_more_names, _gaze_raises),
+    "physio_name_twice": DatasetCase(_physio_name_twice, _gaze_raises),
+    "vehicle_fewer_names": DatasetCase(_vehicle_fewer_names, _vehicle_raises),
+    "duplicated_event": DatasetCase(_duplicated_event),
+    "onset_na": DatasetCase(_onset_na, _events_raise),
+    "onset_text": DatasetCase(_onset_text, _events_raise),
+    "trial_fraction": DatasetCase(_trial_fraction),
+    "onset_negative": DatasetCase(_onset_negative),
+    "duration_text": DatasetCase(_duration_text, _eeg_raises),
+    "sfreq_text": DatasetCase(_sfreq_text, _eeg_raises),
+    "frame_onset_text": DatasetCase(_frame_onset_text, _frames_raise),
+}
+
+
+@pytest.mark.parametrize("case", list(DATASET_CASES), ids=list(DATASET_CASES))
+def test_validate_and_loader_refuse(case, tiny_copy, outside, capsys):
+    spec = DATASET_CASES[case]
+    name = spec.breaker(tiny_copy, outside)
+    before = tree_digest(tiny_copy, outside)
+    around = listing(tiny_copy.parent)
+    code, out, err = run_cli(["validate", tiny_copy, "--quick", "-q"], capsys)
+    assert code == 1, out + err
+    assert "Traceback" not in out + err
+    named = [line for line in out.splitlines() if name in line]
+    assert named, f"{name} not named in: {out}"
+    assert len(error_lines(err)) == 1, err  # the "N problem(s)" summary
+    if spec.loader is not None:
+        with pytest.raises(DatasetError) as info:
+            spec.loader(tiny_copy)
+        assert name.split("_")[-1] in str(info.value) and "\n" not in str(info.value)
+    assert tree_digest(tiny_copy, outside) == before
+    assert listing(tiny_copy.parent) == around
+
+
+# -- export ------------------------------------------------------------------------------------
+@dataclass
+class CommandCase:
+    """``setup(ctx)`` prepares the case and returns the arguments after the command name;
+    the run must exit ``code`` with one stderr line containing ``names``."""
+
+    setup: Callable[[dict], list]
+    names: str
+    code: int = 2
+    needs_read_only: bool = False
+
+
+def _export_args(ctx: dict, out, *extra) -> list:
+    return [ctx["root"], "--labels", ctx["labels"], "--out", out, "-q", *extra]
+
+
+def _foreign_folder(ctx: dict) -> Path:
+    folder = ctx["tmp"] / "my-thesis"
+    folder.mkdir()
+    (folder / "chapter1.tex").write_text("months of work\n")
+    ctx["inputs"].append(folder)
+    return folder
+
+
+def _edit_labels(ctx: dict, edit: Callable[[pd.DataFrame], pd.DataFrame]) -> None:
+    table = pd.read_csv(ctx["labels"], sep="\t", dtype=str, keep_default_na=False)
+    edit(table).to_csv(ctx["labels"], sep="\t", index=False)
+
+
+def _labels_row(column: str, value: str):
+    def setup(ctx):
+        def edit(t):
+            t.loc[0, column] = value
+            return t
+
+        _edit_labels(ctx, edit)
+        return _export_args(ctx, ctx["tmp"] / "frames")
+
+    return setup
+
+
+def _labels_duplicate(ctx):
+    _edit_labels(ctx, lambda t: pd.concat([t, t.iloc[:1]]).reset_index(drop=True))
+    return _export_args(ctx, ctx["tmp"] / "frames")
+
+
+def _export_over_model(ctx):
+    model = ctx["tmp"] / "model"
+    model.mkdir()
+    (model / "provenance.json").write_text(json.dumps({"tool": "cogreward train-reward"}))
+    ctx["inputs"].append(model)
+    return _export_args(ctx, model, "--overwrite")
+
+
+EXPORT_CASES = {
+    "out_is_root_overwrite": CommandCase(
+        lambda c: _export_args(c, c["root"], "--overwrite"), "is the input"),
+    "out_inside_root": CommandCase(
+        lambda c: _export_args(c, c["root"] / "sub-01" / "frames"), "lies inside the input"),
+    "out_contains_root_overwrite": CommandCase(
+        lambda c: _export_args(c, c["root"].parent, "--overwrite"), "contains the input"),
+    "out_is_labels_overwrite": CommandCase(
+        lambda c: _export_args(c, c["labels"], "--overwrite"), "is the input"),
+    "out_contains_labels": CommandCase(
+        lambda c: _export_args(c, c["labels"].parent, "--overwrite"), "contains the input"),
+    "overwrite_foreign_folder": CommandCase(
+        lambda c: _export_args(c, _foreign_folder(c), "--overwrite"), "no provenance.json"),
+    "overwrite_other_command": CommandCase(_export_over_model, "cogreward train-reward"),
+    "unlabelled_every_negative": CommandCase(
+        lambda c: _export_args(c, c["tmp"] / "f", "--unlabelled-every-s", "-1"),
+        "--unlabelled-every-s"),
+    "unlabelled_every_inf": CommandCase(
+        lambda c: _export_args(c, c["tmp"] / "f", "--unlabelled-every-s", "inf"),
+        "--unlabelled-every-s"),
+    "unlabelled_every_nan": CommandCase(
+        lambda c: _export_args(c, c["tmp"] / "f", "--unlabelled-every-s", "nan"),
+        "--unlabelled-every-s"),
+    "unlabelled_every_huge": CommandCase(
+        lambda c: _export_args(c, c["tmp"] / "f", "--unlabelled-every-s", "1e9"),
+        "--unlabelled-every-s"),
+    "unlabelled_every_tiny": CommandCase(
+        lambda c: _export_args(c, c["tmp"] / "f", "--unlabelled-every-s", "0.0001"),
+        "--unlabelled-every-s"),
+    "offsets_huge": CommandCase(
+        lambda c: _export_args(c, c["tmp"] / "f", "--offsets", "-2,-1,100000"), "--offsets"),
+    "offsets_repeated": CommandCase(
+        lambda c: _export_args(c, c["tmp"] / "f", "--offsets", "0,0,0"), "--offsets"),
+    "labels_onset_past_end": CommandCase(_labels_row("onset_s", "999.0"), "labels.tsv"),
+    "labels_onset_na": CommandCase(_labels_row("onset_s", "n/a"), "labels.tsv"),
+    "labels_onset_negative": CommandCase(_labels_row("onset_s", "-4.0"), "labels.tsv"),
+    "labels_trial_fraction": CommandCase(_labels_row("trial", "1.5"), "labels.tsv"),
+    "labels_duplicate_row": CommandCase(_labels_duplicate, "labels.tsv"),
+    "read_only_location": CommandCase(
+        lambda c: _export_args(c, c["read_only"](c["tmp"] / "ro") / "frames"), "not writable",
+        needs_read_only=True),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", list(EXPORT_CASES), ids=list(EXPORT_CASES))
+def test_export_refuses(case, tiny_copy, labels_copy, read_only, tmp_path, capsys):
+    spec = EXPORT_CASES[case]
+    work = tmp_path / "work"
+    work.mkdir()
+    ctx = {"root": tiny_copy, "labels": labels_copy, "tmp": work, "read_only": read_only,
+           "inputs": [tiny_copy, labels_copy]}  # fmt: skip
+    args = spec.setup(ctx)
+    before = tree_digest(*ctx["inputs"])
+    around = {d: listing(d) for d in (tmp_path, work)}
+    code, out, err = run_cli(["export", *args], capsys)
+    assert code == spec.code, out + err
+    assert "Traceback" not in out + err
+    lines = error_lines(err)
+    assert len(lines) == 1 and spec.names in lines[0], err
+    assert tree_digest(*ctx["inputs"]) == before
+    assert {d: listing(d) for d in around} == around
+
+
+# -- train-reward ----------------------------------------------------------------------------
+def _train_args(ctx: dict, out, *extra) -> list:
+    return [ctx["export"], "--out", out, "--folds", "2", "--epochs", "1", "-q", *extra]
+
+
+def _over_dataset(ctx):
+    ctx["inputs"].append(ctx["root"])
+    return _train_args(ctx, ctx["root"], "--overwrite")
+
+
+TRAIN_CASES = {
+    "out_is_export_overwrite": CommandCase(
+        lambda c: _train_args(c, c["export"], "--overwrite"), "is the input"),
+    "out_inside_export": CommandCase(
+        lambda c: _train_args(c, c["export"] / "model"), "lies inside the input"),
+    "out_contains_export_overwrite": CommandCase(
+        lambda c: _train_args(c, c["export"].parent, "--overwrite"), "contains the input"),
+    "overwrite_dataset_root": CommandCase(_over_dataset, "no provenance.json"),
+    "overwrite_foreign_folder": CommandCase(
+        lambda c: _train_args(c, _foreign_folder(c), "--overwrite"), "no provenance.json"),
+    "folds_huge": CommandCase(lambda c: _train_args(c, c["tmp"] / "m") + ["--folds", "1000"],
+                              "--folds"),
+    "epochs_zero": CommandCase(lambda c: _train_args(c, c["tmp"] / "m", "--epochs", "0"),
+                               "--epochs"),
+    "batch_size_zero": CommandCase(
+        lambda c: _train_args(c, c["tmp"] / "m", "--batch-size", "0"), "--batch-size"),
+    "lr_negative": CommandCase(lambda c: _train_args(c, c["tmp"] / "m", "--lr", "-1"), "--lr"),
+    "lr_inf": CommandCase(lambda c: _train_args(c, c["tmp"] / "m", "--lr", "inf"), "--lr"),
+    "seed_negative": CommandCase(lambda c: _train_args(c, c["tmp"] / "m", "--seed", "-1"),
+                                 "--seed"),
+    "read_only_location": CommandCase(
+        lambda c: _train_args(c, c["read_only"](c["tmp"] / "ro") / "m"), "not writable",
+        needs_read_only=True),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", list(TRAIN_CASES), ids=list(TRAIN_CASES))
+def test_train_reward_refuses(case, pair_export, tiny_copy, read_only, tmp_path, capsys):
+    spec = TRAIN_CASES[case]
+    export = tmp_path / "export"
+    shutil.copytree(pair_export, export)
+    work = tmp_path / "work"
+    work.mkdir()
+    ctx = {"export": export, "root": tiny_copy, "tmp": work, "read_only": read_only,
+           "inputs": [export]}  # fmt: skip
+    args = spec.setup(ctx)
+    before = tree_digest(*ctx["inputs"])
+    around = {d: listing(d) for d in (tmp_path, work)}
+    code, out, err = run_cli(["train-reward", *args], capsys)
+    assert code == spec.code, out + err
+    assert "Traceback" not in out + err
+    lines = error_lines(err)
+    assert len(lines) == 1 and spec.names in lines[0], err
+    assert tree_digest(*ctx["inputs"]) == before
+    assert {d: listing(d) for d in around} == around
+
+
+# -- model folders ---------------------------------------------------------------------------
+def _meta_edit(**changes):
+    def edit(folder: Path, other: Path) -> None:
+        meta = json.loads((folder / "model.json").read_text())
+        for dotted, value in changes.items():
+            node = meta
+            *parents, last = dotted.split("__")
+            for p in parents:
+                node = node[p]
+            node[last] = value
+        (folder / "model.json").write_text(json.dumps(meta))
+
+    return edit
+
+
+def _without_onnx(edit):
+    def run(folder: Path, other: Path) -> None:
+        meta = json.loads((folder / "model.json").read_text())
+        meta.pop("onnx")
+        (folder / "model.json").write_text(json.dumps(meta))
+        (folder / "model.onnx").unlink()
+        edit(folder, other)
+
+    return run
+
+
+def _onnx_elsewhere(folder: Path, other: Path) -> None:
+    _meta_edit(onnx__file=f"../{other.name}/model.onnx")(folder, other)
+
+
+def _onnx_absolute(folder: Path, other: Path) -> None:
+    _meta_edit(onnx__file=str(other / "model.onnx"))(folder, other)
+
+
+def _weights_link(folder: Path, other: Path) -> None:
+    (folder / "model.safetensors").unlink()
+    (folder / "model.safetensors").symlink_to(other / "model.safetensors")
+
+
+def _load_model(folder: Path):
+    from rewardmodel import load_model
+
+    return load_model(folder)
+
+
+def _load_onnx(folder: Path):
+    from rewardmodel.checkpoint import load_onnx
+
+    return load_onnx(folder)
+
+
+def _reward(folder: Path):
+    from rewardmodel import CognitiveReward
+
+    return CognitiveReward.load(folder)
+
+
+MODEL_CASES = {
+    "onnx_file_elsewhere": (_onnx_elsewhere, _load_onnx, "onnx.file"),
+    "onnx_file_absolute": (_onnx_absolute, _load_onnx, "onnx.file"),
+    "onnx_file_elsewhere_torch": (_onnx_elsewhere, _load_model, "onnx.file"),
+    "weights_link_outside": (_weights_link, _load_model, "weights.file"),
+    "frame_size_edited_no_onnx": (_without_onnx(_meta_edit(input__shape=[3, 90, 160])),
+                                  _load_model, "input.shape"),
+    "frame_size_edited_reward": (_without_onnx(_meta_edit(input__shape=[3, 90, 160])),
+                                 _reward, "input.shape"),
+    "frame_offsets_edited": (_without_onnx(_meta_edit(frame_offsets=[-4, -2, 0])),
+                             _load_model, "frame_offsets"),
+    "threshold_edited": (_meta_edit(threshold=0.05), _load_model, "threshold"),
+    "label_rule_edited": (_meta_edit(label_rule={"source": "my own"}), _load_onnx,
+                          "label_rule"),
+    "frame_rate_edited": (_without_onnx(_meta_edit(frame_rate_hz=60.0)), _load_model,
+                          "frame_rate_hz"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", list(MODEL_CASES), ids=list(MODEL_CASES))
+def test_model_folder_refused(case, pair_model, tmp_path):
+    from rewardmodel import CheckpointError
+
+    edit, load, names = MODEL_CASES[case]
+    folder, other = tmp_path / "model", tmp_path / "other"
+    shutil.copytree(pair_model, folder)
+    shutil.copytree(pair_model, other)
+    edit(folder, other)
+    before = tree_digest(folder, other)
+    with pytest.raises(CheckpointError) as info:
+        load(folder)
+    message = str(info.value)
+    assert names in message and "\n" not in message, message
+    assert tree_digest(folder, other) == before
+    assert listing(tmp_path) == ["model", "other"]
+
+
+def test_untouched_model_loads(pair_model):
+    """The checks above refuse edits, not the model itself (with and without ONNX)."""
+    from rewardmodel import CognitiveReward, load_model
+    from rewardmodel.checkpoint import load_onnx
+
+    model, meta = load_model(pair_model)
+    assert meta["input"]["shape"] == [3, 45, 80]
+    load_onnx(pair_model)
+    reward = CognitiveReward.load(pair_model)
+    assert reward is not None
+
+
+# -- the other commands: simulate, preprocess, erp, labels -----------------------------------
+def _simulate_over(ctx):
+    folder = _foreign_folder(ctx)
+    return ["simulate", "--out", folder, "--subjects", "1", "--duration-s", "20",
+            "--sessions", "braking", "--overwrite", "-q"]  # fmt: skip
+
+
+OTHER_CASES = {
+    "simulate_overwrite_foreign_folder": CommandCase(_simulate_over, "no derivatives/"),
+    "simulate_duration_inf": CommandCase(
+        lambda c: ["simulate", "--out", c["tmp"] / "s", "--duration-s", "inf"], "--duration-s"),
+    "simulate_subjects_huge": CommandCase(
+        lambda c: ["simulate", "--out", c["tmp"] / "s", "--subjects", "1000000"], "--subjects"),
+    "simulate_jobs_zero": CommandCase(
+        lambda c: ["simulate", "--out", c["tmp"] / "s", "--n-jobs", "0"], "--n-jobs"),
+    "preprocess_jobs_zero": CommandCase(
+        lambda c: ["preprocess", c["root"], "--n-jobs", "0", "-q"], "--n-jobs"),
+    "preprocess_read_only": CommandCase(
+        lambda c: ["preprocess", c["root"], "-q"] if c["read_only"](c["root"] / "derivatives")
+        else [], "not writable", needs_read_only=True),
+    "erp_permutations_zero": CommandCase(
+        lambda c: ["erp", c["root"], "--n-permutations", "0", "-q"], "--n-permutations"),
+    "erp_permutations_huge": CommandCase(
+        lambda c: ["erp", c["root"], "--n-permutations", "1000000000", "-q"],
+        "--n-permutations"),
+    "erp_jobs_zero": CommandCase(lambda c: ["erp", c["root"], "--n-jobs", "0", "-q"],
+                                 "--n-jobs"),
+    "erp_tmin_nan": CommandCase(lambda c: ["erp", c["root"], "--tmin", "nan", "-q"], "--tmin"),
+    "erp_latency_window_inf": CommandCase(
+        lambda c: ["erp", c["root"], "--latency-window", "0.3,inf", "-q"], "--latency-window"),
+    "labels_moving_average_huge": CommandCase(
+        lambda c: ["labels", c["root"], "--moving-average", "100000000", "-q"],
+        "--moving-average"),
+    "labels_threshold_nan": CommandCase(
+        lambda c: ["labels", c["root"], "--threshold-uv", "nan", "-q"], "--threshold-uv"),
+    "labels_window_inf": CommandCase(
+        lambda c: ["labels", c["root"], "--window", "0.3,inf", "-q"], "--window"),
+    "labels_aoi_margin_huge": CommandCase(
+        lambda c: ["labels", c["root"], "--aoi-margin-px", "1e12", "-q"], "--aoi-margin-px"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", list(OTHER_CASES), ids=list(OTHER_CASES))
+def test_other_commands_refuse(case, tiny_copy, read_only, tmp_path, capsys):
+    spec = OTHER_CASES[case]
+    work = tmp_path / "work"
+    work.mkdir()
+    ctx = {"root": tiny_copy, "tmp": work, "read_only": read_only, "inputs": [tiny_copy]}
+    args = spec.setup(ctx)
+    names = spec.names
+    before = tree_digest(*ctx["inputs"])
+    around = {d: listing(d) for d in (tmp_path, work)}
+    code, out, err = run_cli(args, capsys)
+    assert code == spec.code, out + err
+    assert "Traceback" not in out + err
+    lines = error_lines(err)
+    assert len(lines) == 1 and names in lines[0], err
+    assert tree_digest(*ctx["inputs"]) == before
+    assert {d: listing(d) for d in around} == around
+
+
+# -- handled, not refused: duplicates are counted, JSON is strict, runs do not collide -------
+def test_duplicated_event_is_dropped_and_counted(tiny_copy, capsys):
+    """A copied brake-onset row is one trial: labels drops the copy as a duplicate (never
+    labelled) and the counts add up."""
+    edit_events(tiny_copy, lambda ev: pd.concat([ev.iloc[:1], ev]).reset_index(drop=True))
+    args = ["labels", tiny_copy, "--source", "raw", "--no-gaze-check", "-q"]
+    code, out, err = run_cli(args, capsys)
+    assert code == 0, err
+    summary = json.loads((tiny_copy / "derivatives" / "erp" / "labels.json").read_text())
+    n = summary["n_trials"]
+    dropped = sum(v for k, v in n.items() if k.startswith("dropped_"))
+    assert n["dropped_duplicate"] == 1
+    assert n["total"] == n["kept"] + dropped
+    table = pd.read_csv(tiny_copy / "derivatives" / "erp" / "labels.tsv", sep="\t",
+                        dtype={"subject": str, "run": str}, keep_default_na=False)  # fmt: skip
+    labelled = table[table["label"].isin(["high", "low"])]
+    assert len(labelled) == n["kept"] == summary["n"]
+    assert not labelled.duplicated(["subject", "task", "acq", "run", "trial"]).any()
+    assert (table["drop_reason"] == "duplicate").sum() == 1
+    assert "duplicate" in out
+
+
+def test_json_outputs_are_strict(tmp_path):
+    from cogdata import io as cio
+
+    path = cio.write_json(tmp_path / "a.json", {"x": float("nan"), "y": [1.0, float("nan")]})
+    text = path.read_text()
+    assert "NaN" not in text and json.loads(text) == {"x": None, "y": [1.0, None]}
+    with pytest.raises(ValueError, match=r"b\.json\.z"):
+        cio.write_json(tmp_path / "b.json", {"z": float("inf")})
+    assert listing(tmp_path) == ["a.json"]
+
+
+def test_output_lock_refuses_a_second_writer(tmp_path):
+    from cogdata.safety import OutputError, output_lock
+
+    out = tmp_path / "export"
+    with output_lock(out):
+        with pytest.raises(OutputError, match="being written by another run"):
+            with output_lock(out):
+                pass
+    with output_lock(out):  # released: a later run gets it
+        pass
+    assert listing(tmp_path) == []
+
+
+def test_stale_temp_folder_is_removed_only_when_its_owner_is_gone(tmp_path):
+    from cogdata.safety import remove_stale, temp_prefix
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    prefix = temp_prefix("sub-01_task-x")
+    live_dir = tmp_path / f"{prefix}{os.getpid()}-abc"
+    dead_dir = tmp_path / f"{prefix}{dead.pid}-def"
+    other = tmp_path / f"{temp_prefix('sub-02_task-x')}{dead.pid}-ghi"
+    for d in (live_dir, dead_dir, other):
+        d.mkdir()
+        (d / "part.fif").write_bytes(b"x")
+    assert remove_stale(tmp_path, prefix) == [dead_dir]
+    assert live_dir.exists() and other.exists() and not dead_dir.exists()
+
+
+def test_preprocess_refuses_a_recording_another_run_is_writing(tiny_copy):
+    """While one run holds a recording's lock, a second run fails that recording in one line
+    and touches none of the first run's files (its live temporary folder included)."""
+    from analysis.preprocess.config import load_config
+    from analysis.preprocess.runner import output_paths, preprocess_recording
+    from cogdata.safety import output_lock, temp_prefix
+
+    rec = recording(tiny_copy)
+    paths = output_paths(tiny_copy, rec.key, report=False)
+    out_dir = paths["clean"].parent
+    out_dir.mkdir(parents=True)
+    stem = paths["clean"].name.removesuffix("_desc-clean_eeg.fif")
+    live = out_dir / f"{temp_prefix(stem)}{os.getpid()}-live"
+    live.mkdir()
+    entities = {"subject": "01", "task": "emergencybraking", "acq": "day", "run": 1}
+    with output_lock(paths["clean"]):
+        outcome = preprocess_recording(str(tiny_copy), entities, load_config(), report=False)
+    assert outcome.status == "failed" and "being written by another run" in outcome.error
+    assert "\n" not in outcome.error
+    assert live.is_dir()
+
+
+def test_cache_key_covers_every_file_read(tiny_copy):
+    """The preprocessing inputs are every file the EEG reader reads, the data file named by
+    the header included (renamed here), so editing any of them invalidates the cache."""
+    from analysis.preprocess.runner import input_files
+
+    data = eeg_path(tiny_copy, "eeg.eeg")
+    data.rename(data.with_name("renamed.eeg"))
+    edit_header(tiny_copy, "DataFile", "renamed.eeg")
+    files = {p.name for p in input_files(recording(tiny_copy))}
+    expected = {"renamed.eeg", f"{REC}_eeg.vhdr", f"{REC}_eeg.vmrk", f"{REC}_eeg.json",
+                f"{REC}_channels.tsv", f"{REC}_events.tsv", "sub-01_scans.tsv"}  # fmt: skip
+    assert expected <= files, files
+    assert f"{REC}_eeg.eeg" not in files
+
+
+def test_gzip_physio_with_fewer_names_is_not_shifted(tiny_copy):
+    """The case that used to shift every gaze column by one: now refused, never misread."""
+    _physio_fewer_names(tiny_copy, tiny_copy)
+    path = eeg_path(tiny_copy, "recording-eye1_physio.tsv.gz")
+    n_fields = len(gzip.decompress(path.read_bytes()).decode().splitlines()[0].split("\t"))
+    assert n_fields == 4
+    with pytest.raises(DatasetError, match="has 4 columns but 'Columns'"):
+        recording(tiny_copy).gaze()
