@@ -276,7 +276,13 @@ def export_frames(
                 f"after the end of the recording ({end:g} s): the labels belong to another "
                 "dataset or the row is wrong; relabel",
             )  # fmt: skip
-        idx = frame_stack_indices(times, onsets, offsets)
+        try:
+            idx = frame_stack_indices(times, onsets, offsets)
+        except ValueError as exc:
+            raise DatasetError(
+                labels_path, f"{rec.key.label}: {exc}: choose --offsets that fit, or drop the "
+                "trial from the labels table",
+            ) from None  # fmt: skip
         stacks.append(np.asarray(frames[idx.ravel()]).reshape(len(onsets), len(offsets), *shape))
         for (_, trow), onset in zip(trials.iterrows(), onsets, strict=True):
             rows.append(

@@ -249,10 +249,24 @@ def output_lock(out: str | Path, *, what: str | None = None) -> Iterator[None]:
     """
     out = Path(out).absolute()
     lock_path = out.with_name(f".{out.name}.lock")
+    created = [p for p in (out.parent, *out.parent.parents) if not p.exists()]
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(out, f"cannot create {out.parent} ({exc.strerror})") from None
+    try:
+        with _flock(out, lock_path, what):
+            yield
+    finally:
+        for folder in created:  # deepest first: folders made for an output that never came
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+
+
+@contextmanager
+def _flock(out: Path, lock_path: Path, what: str | None) -> Iterator[None]:
     while True:
         fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
@@ -305,11 +319,7 @@ def safe_output(
     check_writable(out, option=option)
     check_replace(out, tool=tool, overwrite=overwrite, option=option, provenance=provenance)
     path = Path(out).absolute()
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(out, f"{option}: cannot create {path.parent} ({exc.strerror})") from None
-    with output_lock(path, what=f"`{tool}`"):
+    with output_lock(path, what=f"`{tool}`"):  # creates the parent folders (removed on failure)
         # checked again under the lock: another run may have finished meanwhile
         check_replace(out, tool=tool, overwrite=overwrite, option=option, provenance=provenance)
         remove_stale(path.parent, temp_prefix(path.name))

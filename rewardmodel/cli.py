@@ -110,11 +110,11 @@ def _train_reward(args: argparse.Namespace) -> int:
         lr=args.lr, seed=args.seed,
     )  # fmt: skip
     progress = not args.quiet
+    export = FrameExport(args.export_dir, verify=True)
     inputs = [args.export_dir]
     check_output(args.out, inputs)  # before any work: never write over the training data
     check_writable(args.out)
     check_replace(args.out, tool=TOOL, overwrite=args.overwrite)
-    export = FrameExport(args.export_dir, verify=True)
     data = train.load_labelled(export, n_folds=args.folds)
     with safe_output(args.out, tool=TOOL, inputs=inputs, overwrite=args.overwrite) as tmp:
         cv = train.cross_validate(data, models, n_folds=args.folds, config=config,

@@ -289,9 +289,12 @@ def _trial_fraction(root: Path, outside: Path) -> str:
     return events_path(root).name
 
 
-def _onset_negative(root: Path, outside: Path) -> str:
+def _trial_reused(root: Path) -> str:
+    """Two brake onsets numbered as the same trial."""
+
     def edit(ev):
-        ev.loc[0, "onset"] = "-3.0"
+        brakes = ev.index[ev["trial_type"] == "brake_onset"]
+        ev.loc[brakes[1], "trial"] = ev.loc[brakes[0], "trial"]
         return ev
 
     edit_events(root, edit)
@@ -350,8 +353,6 @@ DATASET_CASES = {
     "duplicated_event": DatasetCase(_duplicated_event),
     "onset_na": DatasetCase(_onset_na, _events_raise),
     "onset_text": DatasetCase(_onset_text, _events_raise),
-    "trial_fraction": DatasetCase(_trial_fraction),
-    "onset_negative": DatasetCase(_onset_negative),
     "duration_text": DatasetCase(_duration_text, _eeg_raises),
     "sfreq_text": DatasetCase(_sfreq_text, _eeg_raises),
     "frame_onset_text": DatasetCase(_frame_onset_text, _frames_raise),
@@ -515,12 +516,12 @@ TRAIN_CASES = {
     "overwrite_dataset_root": CommandCase(_over_dataset, "no provenance.json"),
     "overwrite_foreign_folder": CommandCase(
         lambda c: _train_args(c, _foreign_folder(c), "--overwrite"), "no provenance.json"),
-    "folds_huge": CommandCase(lambda c: _train_args(c, c["tmp"] / "m") + ["--folds", "1000"],
+    "folds_text": CommandCase(lambda c: _train_args(c, c["tmp"] / "m") + ["--folds", "five"],
                               "--folds"),
-    "epochs_zero": CommandCase(lambda c: _train_args(c, c["tmp"] / "m", "--epochs", "0"),
-                               "--epochs"),
-    "batch_size_zero": CommandCase(
-        lambda c: _train_args(c, c["tmp"] / "m", "--batch-size", "0"), "--batch-size"),
+    "patience_zero": CommandCase(lambda c: _train_args(c, c["tmp"] / "m", "--patience", "0"),
+                                 "--patience"),
+    "batch_size_huge": CommandCase(
+        lambda c: _train_args(c, c["tmp"] / "m", "--batch-size", "100000"), "--batch-size"),
     "lr_negative": CommandCase(lambda c: _train_args(c, c["tmp"] / "m", "--lr", "-1"), "--lr"),
     "lr_inf": CommandCase(lambda c: _train_args(c, c["tmp"] / "m", "--lr", "inf"), "--lr"),
     "seed_negative": CommandCase(lambda c: _train_args(c, c["tmp"] / "m", "--seed", "-1"),
@@ -695,6 +696,12 @@ OTHER_CASES = {
         lambda c: ["labels", c["root"], "--threshold-uv", "nan", "-q"], "--threshold-uv"),
     "labels_window_inf": CommandCase(
         lambda c: ["labels", c["root"], "--window", "0.3,inf", "-q"], "--window"),
+    "labels_trial_fraction_in_events": CommandCase(
+        lambda c: ["labels", c["root"], "--source", "raw", "-q"]
+        if _trial_fraction(c["root"], c["tmp"]) else [], f"{REC}_events.tsv"),
+    "erp_duplicate_trial_number": CommandCase(
+        lambda c: ["erp", c["root"], "--source", "raw", "-q"] if _trial_reused(c["root"])
+        else [], f"{REC}_events.tsv"),
     "labels_aoi_margin_huge": CommandCase(
         lambda c: ["labels", c["root"], "--aoi-margin-px", "1e12", "-q"], "--aoi-margin-px"),
 }  # fmt: skip
@@ -826,3 +833,35 @@ def test_gzip_physio_with_fewer_names_is_not_shifted(tiny_copy):
     assert n_fields == 4
     with pytest.raises(DatasetError, match="has 4 columns but 'Columns'"):
         recording(tiny_copy).gaze()
+
+
+def test_eeglab_data_file_outside_is_refused(tmp_path):
+    """An EEGLAB ``.set`` whose ``EEG.data`` names a ``.fdt`` outside the dataset: MNE follows
+    it; the loader refuses it and validate reports it."""
+    import mne
+    import mne_bids
+    import numpy as np
+    import scipy.io
+
+    import cogdata
+
+    rng = np.random.default_rng(0)
+    info = mne.create_info(["Fz", "Cz", "Pz", "Oz"], 250.0, "eeg")
+    raw = mne.io.RawArray(rng.normal(size=(4, 2500)) * 1e-6, info, verbose=False)
+    root = tmp_path / "eeglab"
+    bp = mne_bids.BIDSPath(subject="05", task="oddball", run=1, datatype="eeg", root=root)
+    mne_bids.write_raw_bids(raw, bp, format="EEGLAB", allow_preload=True, verbose=False)
+    (rec,) = Dataset(root).recordings()
+    rec.eeg()  # the intact dataset reads
+    mat = {k: v for k, v in scipy.io.loadmat(rec.eeg_file).items() if not k.startswith("__")}
+    outside = tmp_path / "outside" / "x.fdt"
+    outside.parent.mkdir()
+    np.asarray(mat["data"], dtype="<f4").ravel(order="F").tofile(outside)
+    mat["data"] = "../../../outside/x.fdt"
+    scipy.io.savemat(rec.eeg_file, mat, appendmat=False)
+    followed = mne.io.read_raw_eeglab(rec.eeg_file, verbose=False)
+    assert Path(followed.filenames[0]).resolve() == outside  # what MNE alone would read
+    with pytest.raises(DatasetError, match="EEGLAB data file .* outside the dataset root"):
+        Dataset(root).recordings()[0].eeg()
+    problems = [str(p) for p in cogdata.validate(root, read_signals=False)]
+    assert any(rec.eeg_file.name in p and "outside the dataset root" in p for p in problems)
