@@ -317,7 +317,12 @@ def export_frames(
                         "onset_s": float(t), "measure_uv": float("nan"),
                     }
                 )  # fmt: skip
-        inputs.append(rec.key.frames_path(rec.root))
+        inputs += [
+            rec.key.frames_path(rec.root),
+            rec.key.frames_index_path(rec.root),
+            rec.key.sidecar_path(rec.root, "events", ".tsv"),
+            rec.key.sidecar_path(rec.root, "eeg", ".json"),
+        ]  # every file read
     manifest = pd.DataFrame(rows)
     manifest.insert(0, "index", np.arange(len(manifest), dtype=np.int64))
     manifest = manifest.astype(MANIFEST_DTYPES)

@@ -57,11 +57,15 @@ def epoch_inputs(root: Path, trials: pd.DataFrame, source: str) -> list[Path]:
             acq=None if row.acq == "n/a" else row.acq,
             run=None if row.run == "n/a" else int(row.run),
         )
-        files.append(ep_mod.clean_path(rec) if source == "clean" else rec.data_file)
-        files.append(rec.key.sidecar_path(rec.root, "events", ".tsv"))
-        if rec.has("gaze"):
-            files.append(rec.key.gaze_path(rec.root))
-    return [f for f in files if Path(f).exists()]
+        if source == "clean":
+            files += [ep_mod.clean_path(rec), rec.key.sidecar_path(rec.root, "events", ".tsv")]
+        else:
+            files += rec.eeg_files()  # the header, the files it names and its sidecars
+        # the gaze check reads the gaze samples and the frames on display
+        files += [rec.key.gaze_path(rec.root), rec.key.gaze_path(rec.root, ".json"),
+                  rec.key.frames_path(rec.root), rec.key.frames_index_path(rec.root)]  # fmt: skip
+    unique = dict.fromkeys(Path(f) for f in files if Path(f).exists())
+    return list(unique)
 
 
 def simulation_truth(root: Path) -> pd.DataFrame | None:
