@@ -50,8 +50,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="max epochs per fold, 1-10000 (default 40)")  # fmt: skip
     p.add_argument("--patience", type=bounded(int, 1, 10000), default=8,
                    help="early-stopping patience in epochs, 1-10000 (default 8)")  # fmt: skip
-    p.add_argument("--batch-size", type=bounded(int, 1, 4096), default=32,
-                   help="stacks per step, 1-4096 (default 32)")  # fmt: skip
+    p.add_argument("--batch-size", type=bounded(int, 2, 4096), default=32,
+                   help="stacks per step, 2-4096 (default 32)")  # fmt: skip
     p.add_argument("--lr", type=bounded(float, 0, 1, lo_open=True), default=None,
                    help="AdamW learning rate, (0, 1] (default: per model, light 3e-3, resnet18 "
                    "1e-3, swin_t/convnext_t 3e-4)")  # fmt: skip

@@ -518,8 +518,8 @@ TRAIN_CASES = {
         lambda c: _train_args(c, _foreign_folder(c), "--overwrite"), "no provenance.json"),
     "folds_text": CommandCase(lambda c: _train_args(c, c["tmp"] / "m") + ["--folds", "five"],
                               "--folds"),
-    "patience_zero": CommandCase(lambda c: _train_args(c, c["tmp"] / "m", "--patience", "0"),
-                                 "--patience"),
+    "patience_huge": CommandCase(
+        lambda c: _train_args(c, c["tmp"] / "m", "--patience", "1000000"), "--patience"),
     "batch_size_huge": CommandCase(
         lambda c: _train_args(c, c["tmp"] / "m", "--batch-size", "100000"), "--batch-size"),
     "lr_negative": CommandCase(lambda c: _train_args(c, c["tmp"] / "m", "--lr", "-1"), "--lr"),
