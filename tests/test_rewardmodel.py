@@ -227,10 +227,11 @@ def test_metadata_mismatch_refused(trained, tmp_path):
         CognitiveReward.load(trained, frame_offsets=[-1, 0, 1])
     folder = _copy(trained, tmp_path)
     _set_meta(folder, **{"input.shape": [3, 45, 90]})  # metadata of another frame size
-    with pytest.raises(CheckpointError, match="ONNX file belongs to another model"):
+    with pytest.raises(CheckpointError, match=r"input\.shape \[3, 45, 90\] differs from what "
+                       r"the weights were saved with \(\[3, 45, 80\]\)"):  # fmt: skip
         CognitiveReward.load(folder)
     _set_meta(folder, **{"input.shape": [3, 45, 80], "model": "resnet18"})
-    with pytest.raises(CheckpointError, match="does not fit model 'resnet18'"):
+    with pytest.raises(CheckpointError, match='model "resnet18" differs from what the weights'):
         CognitiveReward.load(folder)
 
 
