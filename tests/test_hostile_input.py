@@ -679,6 +679,12 @@ OTHER_CASES = {
     "preprocess_read_only": CommandCase(
         lambda c: ["preprocess", c["root"], "-q"] if c["read_only"](c["root"] / "derivatives")
         else [], "not writable", needs_read_only=True),
+    "labels_read_only": CommandCase(
+        lambda c: ["labels", c["root"], "-q"] if c["read_only"](c["root"] / "derivatives")
+        else [], "not writable", needs_read_only=True),
+    "erp_read_only": CommandCase(
+        lambda c: ["erp", c["root"], "-q"] if c["read_only"](c["root"] / "derivatives")
+        else [], "not writable", needs_read_only=True),
     "erp_permutations_zero": CommandCase(
         lambda c: ["erp", c["root"], "--n-permutations", "0", "-q"], "--n-permutations"),
     "erp_permutations_huge": CommandCase(
