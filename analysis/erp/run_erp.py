@@ -15,9 +15,16 @@ import numpy as np
 
 from cogdata import io as cio
 from cogdata.provenance import provenance
+from cogdata.safety import check_writable, output_lock
 
+from ..checks import check_number
 from . import epochs as ep_mod
 from .outputs import TRIAL_KEYS, epoch_inputs, out_dir, trial_counts, write_description
+
+#: Allowed range of the permutation count (MNE builds the permutations in memory).
+N_PERMUTATIONS = (100, 100_000)
+#: Most parallel jobs.
+MAX_JOBS = 256
 
 
 def _dataset_streams(root: Path, subjects, task) -> tuple[set[str], bool]:
@@ -55,6 +62,10 @@ def run_erp(
     """Epoch, test and plot; write ``derivatives/erp/`` (stats.json, trials.tsv, figures/,
     provenance.json). Returns the stats dict (plus ``_summary_lines`` for the console).
 
+    Every parameter is checked before any work (``n_permutations`` in
+    :data:`N_PERMUTATIONS`: MNE holds each permutation of the trials in memory, about
+    1.6 GB at the upper bound with 2000 trials).
+
     Any paradigm: ``epoch_params["event"]`` selects events with MNE's tag semantics
     (``"auditory"`` epochs ``auditory/left`` and ``auditory/right``; a list or
     ``"auditory,visual"`` several). The two ``conditions`` are either levels of the metadata
@@ -65,19 +76,38 @@ def run_erp(
     streams the gaze check is skipped, without reaction times the latency-RT step; each with
     one line, and ``stats["steps"]`` records what ran.
     """
+    started = time.perf_counter()
+    root = Path(root)
+    params = {**ep_mod.DEFAULTS, **dict(epoch_params or {})}
+    check_number("--n-permutations", n_permutations, low=N_PERMUTATIONS[0],
+                 high=N_PERMUTATIONS[1], integer=True)  # fmt: skip
+    check_number("--n-jobs", n_jobs, low=1, high=MAX_JOBS, integer=True)
+    check_number("--seed", seed, low=0, high=2**32 - 1, integer=True)
+    if len(latency_window) != 2 or latency_window[0] >= latency_window[1]:
+        raise ValueError(
+            f"--latency-window {list(latency_window)}: give start,stop with start<stop"
+        )
+    for value in latency_window:
+        check_number("--latency-window", value, low=-5.0, high=5.0, hint=" (s)")
+    dest = out_dir(root)
+    check_writable(dest, option="derivatives/erp")
+    with output_lock(dest / "stats.json", what="`cogreward erp`"):
+        return _run_erp(
+            root, params, channels, condition_column, conditions, n_permutations, seed, n_jobs,
+            latency_window, subjects, task, spatial, progress, started,
+        )  # fmt: skip
+
+
+def _run_erp(
+    root, params, channels, condition_column, conditions, n_permutations, seed, n_jobs,
+    latency_window, subjects, task, spatial, progress, started,
+) -> dict:  # fmt: skip
     import matplotlib.pyplot as plt
 
     from ..checks import nearest_standard_channels
     from .figures import erp_figures, save_figures
     from .stats import erp_statistics, write_stats
 
-    started = time.perf_counter()
-    root = Path(root)
-    params = {**ep_mod.DEFAULTS, **dict(epoch_params or {})}
-    if len(latency_window) != 2 or latency_window[0] >= latency_window[1]:
-        raise ValueError(
-            f"--latency-window {list(latency_window)}: give start,stop with start<stop"
-        )
     conditions = [str(c) for c in conditions]
     if len(conditions) != 2:
         raise ValueError(f"--conditions {list(conditions)}: give exactly two conditions")
@@ -174,6 +204,7 @@ def run_erp(
     # the per-trial table: every trial (kept or dropped, with the reason), with the latencies
     lat_cols = [c for c in table.columns if c == "p3_latency_s" or c.startswith("mean_uv_")]
     full = trials.merge(table[[*TRIAL_KEYS, *lat_cols]], on=list(TRIAL_KEYS), how="left")
+    full.loc[~full["kept"].astype(bool), lat_cols] = float("nan")  # duplicates share a number
     full = full.rename(columns={"onset": "onset_s"}).drop(
         columns=["sample", "value", "duration", "trial_type"], errors="ignore"
     )
@@ -233,6 +264,7 @@ def _summary_lines(stats: Mapping, dest: Path) -> list[str]:
     lines.append(
         f"trials: {n.get('kept')} kept, {n.get('dropped_gaze')} dropped (gaze), "
         f"{n.get('dropped_artifact')} dropped (artifact), {n.get('dropped_edge', 0)} (edge)"
+        + (f", {n['dropped_duplicate']} (duplicate event)" if n.get("dropped_duplicate") else "")
     )
     ct = stats.get("cluster_test", {})
     sig = [c for c in ct.get("clusters", []) if c.get("p") is not None and c["p"] < 0.05]
