@@ -441,6 +441,19 @@ class DrivingWorld:
 
     # dynamics ---------------------------------------------------------------------------------
 
+    @property
+    def oncoming_spawns(self) -> list[tuple[float, float]]:
+        """The oncoming traffic drawn up front: ``(spawn time (s), speed (m/s))`` per vehicle."""
+        return list(self._spawns)
+
+    def lead_accel_mps2(self) -> float:
+        """The lead's acceleration now (m/s^2), given :attr:`time_s` and :attr:`lead_speed`.
+
+        For a caller that moves the lead itself (the RL benchmark's highway-env lead); the
+        lead also slows to no less than ``params.lead_min_speed_mps``, which the caller applies.
+        """
+        return self._lead_accel()
+
     def _lead_accel(self) -> float:
         p = self.params
         self._sync_events()

@@ -1,0 +1,416 @@
+"""Emergency braking as a Gymnasium environment on highway-env.
+
+The world is highway-env's: a road network, kinematic vehicles and its collision checks. The
+scenario is ``cogdata.scene``'s one specification: :class:`~cogdata.scene.EmergencyBrakingWorld`
+draws the road (the same centreline polyline becomes a chain of highway-env
+``StraightLane`` edges, one per polyline segment), the lead's brake schedule (up to 8 m/s,
+hard braking at random 4-7 s intervals), the initial gap and speeds and the oncoming traffic.
+The lead's acceleration comes from that world object, applied to a highway-env vehicle.
+
+The agent gives the longitudinal command ``a in [-1, 1]`` (throttle for ``a > 0``, brake for
+``a < 0``, through :func:`~cogdata.scene.accel_from_pedals`); steering follows the lane with
+highway-env's lane controller (``ControlledVehicle.steering_control``).
+
+Observation: the last three ego-centred semantic frames (uint8, ``(3, 45, 80)``), rendered by
+:class:`~cogdata.scene.SemanticRenderer` from a :class:`~cogdata.scene.SceneState` of the
+highway-env scene, the same renderer as the dataset's frames.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from gymnasium import spaces
+from highway_env.envs.common.abstract import AbstractEnv
+from highway_env.envs.common.action import ActionType
+from highway_env.envs.common.observation import ObservationType
+from highway_env.road.lane import LineType, StraightLane
+from highway_env.road.road import Road as HwRoad
+from highway_env.road.road import RoadNetwork
+from highway_env.vehicle.controller import ControlledVehicle
+
+from cogdata.layout import FRAME_RATE
+from cogdata.scene import (
+    DriveParams,
+    EmergencyBrakingWorld,
+    SceneState,
+    SemanticRenderer,
+    VehicleState,
+    accel_from_pedals,
+)
+
+from ..reward import RewardConfig, reward_terms, ttc_target_s, weighted_terms
+
+#: Maps of emergency braking: overrides of :class:`~cogdata.scene.DriveParams`. ``train`` is the
+#: dataset's road; ``eval`` has bends twice as sharp, a shorter wavelength and narrower lanes.
+BRAKING_MAPS: dict[str, dict] = {
+    "train": {},
+    "eval": {
+        "road_curvature_max_per_m": 1.0 / 300.0,
+        "road_curvature_wavelength_range_m": (200.0, 400.0),
+        "lane_width_m": 3.25,
+    },
+}
+
+
+@dataclass(frozen=True)
+class BrakingConfig:
+    """Configuration of :class:`EmergencyBrakingEnv`.
+
+    Parameters
+    ----------
+    map : {"train", "eval"}
+        Which map (:data:`BRAKING_MAPS`).
+    route_length_m : float
+        The episode ends (terminated) when the ego has driven this far (m).
+    max_duration_s : float
+        And is truncated after this long (s).
+    simulation_frequency : int
+        highway-env steps per second (Hz); the agent acts at the frame rate (10 Hz).
+    frame_stack : int
+        Frames per observation.
+    oncoming_traffic : bool
+        Whether to put the scenario's oncoming vehicles on the other lane.
+    ttc_max_s : float
+        Upper clip of the TTC in ``info["ttc"]`` (s).
+    reward : RewardConfig
+        Weights of the reward terms.
+    params : DriveParams
+        The scenario specification before the map's overrides.
+    """
+
+    map: str = "train"
+    route_length_m: float = 250.0
+    max_duration_s: float = 60.0
+    simulation_frequency: int = 20
+    frame_stack: int = 3
+    oncoming_traffic: bool = True
+    ttc_max_s: float = 5.0
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    params: DriveParams = field(default_factory=DriveParams)
+
+    def __post_init__(self) -> None:
+        if self.map not in BRAKING_MAPS:
+            raise ValueError(f"map must be one of {sorted(BRAKING_MAPS)}, got {self.map!r}")
+        if self.simulation_frequency % int(FRAME_RATE):
+            raise ValueError(
+                f"simulation_frequency must be a multiple of {int(FRAME_RATE)} Hz, "
+                f"got {self.simulation_frequency}"
+            )
+        if not self.route_length_m > 0 or not self.max_duration_s > 0:
+            raise ValueError("route_length_m and max_duration_s must be > 0")
+
+    def drive_params(self) -> DriveParams:
+        """The scenario specification with the map's overrides."""
+        return dataclasses.replace(self.params, **BRAKING_MAPS[self.map])
+
+
+class _LaneChain:
+    """A polyline lane as highway-env edges ``(f"{tag}{i}", f"{tag}{i+1}", 0)``, one per segment."""
+
+    def __init__(self, network: RoadNetwork, tag: str, points: np.ndarray, width: float,
+                 line_types: tuple) -> None:  # fmt: skip
+        self.keys = []
+        self.lanes = []
+        for i in range(len(points) - 1):
+            lane = StraightLane(points[i], points[i + 1], width=width, line_types=line_types,
+                                speed_limit=40.0)  # fmt: skip
+            key = (f"{tag}{i}", f"{tag}{i + 1}", 0)
+            network.add_lane(key[0], key[1], lane)
+            self.keys.append(key)
+            self.lanes.append(lane)
+        seg = np.hypot(*np.diff(points, axis=0).T)
+        #: Arc length at the start of each edge (m).
+        self.s0 = np.r_[0.0, np.cumsum(seg)[:-1]]
+        self.length = float(seg.sum())
+
+    def locate(self, s: float) -> int:
+        """Index of the edge holding arc length ``s`` (m)."""
+        return int(np.clip(np.searchsorted(self.s0, s, side="right") - 1, 0, len(self.lanes) - 1))
+
+
+class LaneFollowingVehicle(ControlledVehicle):
+    """A highway-env vehicle that steers along a :class:`_LaneChain` with the lane controller.
+
+    Its longitudinal acceleration comes from :meth:`longitudinal_accel`; subclasses set it.
+    It finds its lane by walking the chain (not by searching the whole network).
+    """
+
+    def __init__(self, road: HwRoad, chain: _LaneChain, s_m: float, speed: float,
+                 params: DriveParams, dt: float) -> None:  # fmt: skip
+        i = chain.locate(s_m)
+        lane = chain.lanes[i]
+        lon = s_m - chain.s0[i]
+        super().__init__(None, lane.position(lon, 0.0), lane.heading_at(lon), speed,
+                         target_lane_index=chain.keys[i], target_speed=speed)  # fmt: skip
+        self.road = road
+        self.LENGTH = params.vehicle_length_m
+        self.WIDTH = params.vehicle_width_m
+        self.diagonal = math.hypot(self.LENGTH, self.WIDTH)
+        self.chain, self.piece, self.dt = chain, i, dt
+        self.params = params
+        self.on_state_update()
+
+    @property
+    def s_m(self) -> float:
+        """Arc length along the chain (m)."""
+        return float(self.chain.s0[self.piece] + self.lon)
+
+    def on_state_update(self) -> None:
+        lanes = self.chain.lanes
+        lon, _ = lanes[self.piece].local_coordinates(self.position)
+        while lon > lanes[self.piece].length and self.piece + 1 < len(lanes):
+            self.piece += 1
+            lon, _ = lanes[self.piece].local_coordinates(self.position)
+        self.lon = float(lon)
+        self.lane_index = self.target_lane_index = self.chain.keys[self.piece]
+        self.lane = lanes[self.piece]
+
+    def longitudinal_accel(self) -> float:
+        return 0.0
+
+    def act(self, action=None) -> None:  # noqa: ARG002 - highway-env calls act() with no action
+        accel = self.longitudinal_accel()
+        accel = max(accel, -self.speed / self.dt)  # stop, never reverse
+        steering = self.steering_control(self.target_lane_index)
+        super(ControlledVehicle, self).act({"steering": steering, "acceleration": accel})
+
+
+class EgoVehicle(LaneFollowingVehicle):
+    """The agent's car: ``command`` in [-1, 1] is throttle (> 0) or brake (< 0)."""
+
+    command = 0.0
+
+    def longitudinal_accel(self) -> float:
+        a = float(self.command)
+        return accel_from_pedals(max(a, 0.0), max(-a, 0.0), self.params)
+
+
+class LeadVehicle(LaneFollowingVehicle):
+    """The lead: accelerates as the scenario's :class:`~cogdata.scene.DrivingWorld` says."""
+
+    world: EmergencyBrakingWorld
+    env: EmergencyBrakingEnv
+
+    def longitudinal_accel(self) -> float:
+        w = self.world
+        w.time_s = self.env.time_s
+        w.lead_speed = self.speed
+        a = w.lead_accel_mps2()
+        v_floor = min(self.speed, self.params.lead_min_speed_mps)
+        return max(a, (v_floor - self.speed) / self.dt)
+
+
+class OncomingVehicle(LaneFollowingVehicle):
+    """Oncoming traffic at constant speed on the other lane."""
+
+
+class LongitudinalAction(ActionType):
+    """``Box(-1, 1, (1,))``: the ego's throttle (> 0) or brake (< 0); steering follows the lane."""
+
+    def space(self) -> spaces.Box:
+        return spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+    @property
+    def vehicle_class(self):
+        return EgoVehicle
+
+    def act(self, action) -> None:
+        self.controlled_vehicle.command = float(np.clip(np.asarray(action).reshape(-1)[0], -1, 1))
+
+
+class SemanticFramesObservation(ObservationType):
+    """The last ``frame_stack`` semantic frames of the ego's view, uint8 ``(K, H, W)``."""
+
+    def __init__(self, env: EmergencyBrakingEnv, frame_stack: int = 3, **kwargs) -> None:
+        super().__init__(env, **kwargs)
+        self.frame_stack = frame_stack
+        self.frames: deque = deque(maxlen=frame_stack)
+
+    def space(self) -> spaces.Box:
+        h, w = self.env.renderer.camera.frame_shape
+        return spaces.Box(0, 255, shape=(self.frame_stack, h, w), dtype=np.uint8)
+
+    def observe(self) -> np.ndarray:
+        frame = self.env.renderer.render(self.env.scene())
+        if not self.frames:
+            self.frames.extend([frame] * self.frame_stack)
+        else:
+            self.frames.append(frame)
+        return np.stack(self.frames)
+
+    def reset(self) -> None:
+        self.frames.clear()
+
+
+class EmergencyBrakingEnv(AbstractEnv):
+    """Follow a lead that brakes hard at random 4-7 s intervals; avoid hitting it.
+
+    Parameters
+    ----------
+    config : BrakingConfig | dict | None
+        Configuration; a dict sets fields of :class:`BrakingConfig`.
+    r_cog : callable | None
+        Cognitive reward: a batch of observations ``(N, 3, 45, 80)`` to ``(N,)``; None gives 0.
+    render_mode : None
+        highway-env's own pygame rendering is not offered; observations are the frames.
+
+    ``info`` holds ``ttc`` (``clip(gap / (v_ego - v_lead), 0, 5)``), ``gap_m``, ``speed``,
+    ``lead_speed``, ``crashed``, ``route_completion``, ``reward_terms`` (unweighted) and
+    ``rewards`` (weighted: they sum to the reward).
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, config: BrakingConfig | dict | None = None, r_cog=None,
+                 render_mode: str | None = None, **kwargs) -> None:  # fmt: skip
+        if isinstance(config, dict) or config is None:
+            config = BrakingConfig(**{**(config or {}), **kwargs})
+        elif kwargs:
+            config = dataclasses.replace(config, **kwargs)
+        self.cfg: BrakingConfig = config
+        self.params = config.drive_params()
+        self.r_cog = r_cog
+        self.renderer = SemanticRenderer()
+        self.world: EmergencyBrakingWorld | None = None
+        self.time_s = 0.0
+        super().__init__(
+            {"simulation_frequency": config.simulation_frequency,
+             "policy_frequency": int(FRAME_RATE)},
+            render_mode=render_mode,
+        )  # fmt: skip
+
+    def define_spaces(self) -> None:
+        self.observation_type = SemanticFramesObservation(self, self.cfg.frame_stack)
+        self.action_type = LongitudinalAction(self)
+        self.observation_space = self.observation_type.space()
+        self.action_space = self.action_type.space()
+
+    # scene ----------------------------------------------------------------------------------
+
+    def _reset(self) -> None:
+        cfg, p = self.cfg, self.params
+        rng = np.random.default_rng(int(self.np_random.integers(2**63)))
+        world = EmergencyBrakingWorld(p, rng, cfg.max_duration_s + 1.0, time_gap_s=float(
+            rng.uniform(*p.time_gap_range_s)))  # fmt: skip
+        self.world = world
+        dt = 1.0 / cfg.simulation_frequency
+        net = RoadNetwork()
+        c, s, n = LineType.CONTINUOUS, LineType.STRIPED, LineType.NONE
+        self.ego_chain = _LaneChain(net, "e", world.ego_lane.points, p.lane_width_m, (s, c))
+        onc = world.oncoming_lane.points[::-1]
+        self.onc_chain = _LaneChain(net, "o", onc, p.lane_width_m, (n, c))
+        self.road = HwRoad(network=net, np_random=self.np_random)
+        ego = EgoVehicle(self.road, self.ego_chain, world.ego_s, world.ego_speed, p, dt)
+        lead = LeadVehicle(self.road, self.ego_chain, world.lead_s, world.lead_speed, p, dt)
+        lead.world, lead.env = world, self
+        self.road.vehicles.extend([ego, lead])
+        self.vehicle, self.lead = ego, lead
+        self.ego_s0 = world.ego_s
+        self.time_s = 0.0
+        self._spawns = world.oncoming_spawns if cfg.oncoming_traffic else []
+        self._next_spawn = 0
+        self._spawn_oncoming()
+        self._terms = {k: 0.0 for k in ("cog", "collide", "idle", "gap")}
+        self.observation_type.reset()
+
+    def _spawn_oncoming(self) -> None:
+        p, dt = self.params, 1.0 / self.cfg.simulation_frequency
+        while self._next_spawn < len(self._spawns) and (
+            self._spawns[self._next_spawn][0] <= self.time_s + 1e-9
+        ):
+            speed = self._spawns[self._next_spawn][1]
+            self._next_spawn += 1
+            s_ego_lane = self.vehicle.s_m + p.oncoming_spawn_ahead_m
+            s = self.onc_chain.length - s_ego_lane  # the oncoming chain runs backwards
+            if s > 0:
+                v = OncomingVehicle(self.road, self.onc_chain, s, speed, p, dt)
+                v.target_speed = speed
+                self.road.vehicles.append(v)
+        behind = self.onc_chain.length - (self.vehicle.s_m - 30.0)
+        self.road.vehicles = [
+            v for v in self.road.vehicles
+            if not isinstance(v, OncomingVehicle) or v.s_m < behind
+        ]  # fmt: skip
+
+    def scene(self) -> SceneState:
+        """The highway-env scene as the renderer's :class:`~cogdata.scene.SceneState`."""
+        p = self.params
+        size = (p.vehicle_length_m, p.vehicle_width_m, p.vehicle_height_m)
+        vehicles = []
+        for v in self.road.vehicles:
+            if v is self.vehicle:
+                continue
+            kind = "lead" if v is self.lead else "other"
+            vehicles.append(VehicleState(float(v.position[0]), float(v.position[1]),
+                                         float(v.heading), float(v.speed), *size, kind=kind))  # fmt: skip
+        ego = self.vehicle
+        return SceneState(float(ego.position[0]), float(ego.position[1]), float(ego.heading),
+                          self.world.road, tuple(vehicles))  # fmt: skip
+
+    # stepping ---------------------------------------------------------------------------------
+
+    def _simulate(self, action=None) -> None:
+        n = self.cfg.simulation_frequency // int(FRAME_RATE)
+        dt = 1.0 / self.cfg.simulation_frequency
+        if action is not None:
+            self.action_type.act(action)
+        for _ in range(n):
+            self.road.act()
+            self.road.step(dt)
+            self.steps += 1
+            self.time_s += dt
+            self._spawn_oncoming()
+
+    @property
+    def gap_m(self) -> float:
+        """Bumper-to-bumper gap to the lead along the lane (m)."""
+        return self.lead.s_m - self.vehicle.s_m - self.params.vehicle_length_m
+
+    @property
+    def route_completion(self) -> float:
+        """Fraction of the route driven, in [0, 1]."""
+        return float(np.clip((self.vehicle.s_m - self.ego_s0) / self.cfg.route_length_m, 0, 1))
+
+    def step(self, action):
+        obs, _, terminated, truncated, info = super().step(action)
+        return obs, float(sum(info["rewards"].values())), terminated, truncated, info
+
+    def _rewards(self, action) -> dict[str, float]:
+        return weighted_terms(self._terms, self.cfg.reward)
+
+    def _reward(self, action) -> float:
+        obs = np.stack(self.observation_type.frames)
+        r_cog = 0.0
+        if self.r_cog is not None:
+            r_cog = float(np.asarray(self.r_cog(obs[None])).reshape(-1)[0])
+        self._terms = reward_terms(self.vehicle.crashed, self.vehicle.speed, self.gap_m, r_cog,
+                                   self.cfg.reward)  # fmt: skip
+        return float(sum(weighted_terms(self._terms, self.cfg.reward).values()))
+
+    def _is_terminated(self) -> bool:
+        return bool(self.vehicle.crashed or self.route_completion >= 1.0)
+
+    def _is_truncated(self) -> bool:
+        return bool(self.time_s >= self.cfg.max_duration_s - 1e-9)
+
+    def _info(self, obs, action=None) -> dict:
+        ego, lead = self.vehicle, self.lead
+        return {
+            "speed": float(ego.speed),
+            "lead_speed": float(lead.speed),
+            "gap_m": float(self.gap_m),
+            "ttc": float(ttc_target_s(self.gap_m, ego.speed, lead.speed, self.cfg.ttc_max_s)),
+            "crashed": bool(ego.crashed),
+            "route_completion": self.route_completion,
+            "lead_braking": bool(self.world.lead_brake_lights),
+            "reward_terms": dict(self._terms),
+            "rewards": weighted_terms(self._terms, self.cfg.reward),
+        }
+
+    def render(self):
+        return None
