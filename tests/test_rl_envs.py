@@ -1,0 +1,141 @@
+"""The benchmark's emergency braking environment: API checks, solvable and not trivial, TTC, r_gap."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+pytest.importorskip("highway_env")
+
+import rl_demo.envs  # noqa: E402,F401  (registers the environments)
+from cogdata.scene import DriveParams, pedals_from_accel  # noqa: E402
+from rl_demo.reward import RewardConfig, r_gap, reward_terms, ttc_target_s  # noqa: E402
+
+ENV_ID = "cogreward/EmergencyBraking-v0"
+
+
+def _acc_action(info: dict, p: DriveParams = DriveParams()) -> np.ndarray:
+    """A scripted adaptive cruise control: IDM on the gap and speeds in ``info``."""
+    v, dv, gap = info["speed"], info["speed"] - info["lead_speed"], info["gap_m"]
+    s_star = 4.0 + max(0.0, v * 1.2 + v * dv / (2 * math.sqrt(2.0 * 3.0)))
+    accel = 2.0 * (1 - (v / 12.0) ** 4 - (s_star / max(gap, 0.1)) ** 2)
+    throttle, brake = pedals_from_accel(accel, p)
+    return np.array([throttle - brake], dtype=np.float32)
+
+
+def _run(env, policy, seed: int) -> tuple[dict, float]:
+    obs, info = env.reset(seed=seed)
+    done, max_lateral = False, 0.0
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy(info))
+        ego = env.unwrapped.vehicle
+        max_lateral = max(max_lateral, abs(ego.lane.local_coordinates(ego.position)[1]))
+        done = terminated or truncated
+    return info, max_lateral
+
+
+def test_gymnasium_and_sb3_check_env():
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make(ENV_ID, route_length_m=60.0)
+    check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(gym.make(ENV_ID, route_length_m=60.0).unwrapped, warn=False)
+
+
+def test_observation_is_a_real_frame_stack():
+    env = gym.make(ENV_ID)
+    obs, _ = env.reset(seed=1)
+    assert obs.shape == (3, 45, 80) and obs.dtype == np.uint8
+    for _ in range(5):
+        obs, *_ = env.step(np.array([0.0], dtype=np.float32))
+    # Sky, terrain, road, marking and the lead vehicle are all in the frame.
+    assert len(np.unique(obs[-1])) >= 4
+    assert obs.std() > 10
+    # The frames differ from step to step (the stack really advances).
+    assert not np.array_equal(obs[0], obs[-1])
+
+
+def test_same_seed_same_episode():
+    a, b = gym.make(ENV_ID), gym.make(ENV_ID)
+    oa, _ = a.reset(seed=5)
+    ob, _ = b.reset(seed=5)
+    for _ in range(20):
+        oa, ra, *_ = a.step(np.array([0.3], dtype=np.float32))
+        ob, rb, *_ = b.step(np.array([0.3], dtype=np.float32))
+    assert np.array_equal(oa, ob) and ra == rb
+
+
+@pytest.mark.parametrize("map_name", ["train", "eval"])
+def test_acc_solves_full_throttle_collides(map_name):
+    env = gym.make(ENV_ID, map=map_name, route_length_m=120.0)
+    acc = [_run(env, _acc_action, seed) for seed in range(5)]
+    completed = [i["route_completion"] >= 1.0 and not i["crashed"] for i, _ in acc]
+    assert np.mean(completed) >= 0.9
+    # The lane controller keeps the car in its lane on the curved road.
+    assert max(lat for _, lat in acc) < 0.5
+    full = [_run(env, lambda i: np.array([1.0], dtype=np.float32), seed)[0] for seed in range(5)]
+    assert np.mean([i["crashed"] for i in full]) > 0.5
+    assert all(i["reward_terms"]["collide"] == -100.0 for i in full if i["crashed"])
+
+
+def test_info_ttc_and_reward_terms_follow_the_formulas():
+    env = gym.make(ENV_ID)
+    _, info = env.reset(seed=2)
+    cfg = RewardConfig()
+    for _ in range(60):
+        _, reward, terminated, _, info = env.step(np.array([0.6], dtype=np.float32))
+        closing = info["speed"] - info["lead_speed"]
+        expected = 5.0 if closing <= 0 else min(max(info["gap_m"] / closing, 0.0), 5.0)
+        assert info["ttc"] == pytest.approx(expected)
+        assert info["reward_terms"]["gap"] == pytest.approx(
+            float(r_gap(info["gap_m"], info["speed"], cfg))
+        )
+        assert reward == pytest.approx(sum(info["rewards"].values()))
+        if terminated:
+            break
+
+
+def test_r_cog_is_called_with_a_batch_and_weighted_by_beta():
+    seen = []
+
+    def r_cog(batch):
+        seen.append(batch.shape)
+        return np.full(len(batch), 0.5)
+
+    env = gym.make(ENV_ID, r_cog=r_cog)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([0.0], dtype=np.float32))
+    assert seen == [(1, 3, 45, 80)]
+    assert info["reward_terms"]["cog"] == 0.5 and info["rewards"]["cog"] == -0.5
+
+
+def test_r_gap_known_values():
+    cfg = RewardConfig()
+    # t = (gap - 4) / v
+    assert r_gap(4 + 1.5 * 10, 10.0, cfg) == pytest.approx(1.5)  # 1 <= t < 2: +t
+    assert r_gap(4 + 1.0 * 10, 10.0, cfg) == pytest.approx(1.0)
+    assert r_gap(4 + 0.5 * 10, 10.0, cfg) == pytest.approx(-2.0)  # t < 1: -1/t
+    assert r_gap(4 + 0.05 * 10, 10.0, cfg) == pytest.approx(-10.0)  # floor
+    assert r_gap(4 + 3.0 * 10, 10.0, cfg) == pytest.approx(-3.0)  # t >= 2: -t
+    assert r_gap(4 + 2.0 * 10, 10.0, cfg) == pytest.approx(-2.0)
+    assert r_gap(4 + 30.0 * 10, 10.0, cfg) == pytest.approx(-10.0)  # floor
+    assert r_gap(2.0, 10.0, cfg) == pytest.approx(-10.0)  # inside 4 m: the floor, not +5
+    assert r_gap(20.0, 0.0, cfg) == pytest.approx(-10.0)  # standing far back
+    terms = reward_terms(True, 0.1, 14.0, 0.0, cfg)
+    assert terms == {"cog": 0.0, "collide": -100.0, "idle": -1.0, "gap": pytest.approx(-10.0)}
+
+
+def test_ttc_target_formula():
+    assert ttc_target_s(10.0, 8.0, 4.0) == pytest.approx(2.5)
+    assert ttc_target_s(30.0, 8.0, 4.0) == pytest.approx(5.0)  # clipped
+    assert ttc_target_s(10.0, 4.0, 8.0) == pytest.approx(5.0)  # opening
+    assert ttc_target_s(-1.0, 8.0, 4.0) == pytest.approx(0.0)
+
+
+def test_bad_map_is_refused():
+    with pytest.raises(ValueError, match="map must be one of"):
+        gym.make(ENV_ID, map="nowhere")
