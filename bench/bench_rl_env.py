@@ -32,11 +32,15 @@ import numpy as np  # noqa: E402
 import rl_demo.envs  # noqa: E402,F401
 from cogdata.scene import DriveParams, pedals_from_accel  # noqa: E402
 
+_PARAMS = DriveParams()
 
-def acc_action(info: dict, p: DriveParams = DriveParams()) -> np.ndarray:
+
+def acc_action(info: dict, p: DriveParams = _PARAMS) -> np.ndarray:
     v, dv, gap = info["speed"], info["speed"] - info["lead_speed"], info["gap_m"]
     s_star = 4.0 + max(0.0, v * 1.2 + v * dv / (2 * math.sqrt(6.0)))
-    throttle, brake = pedals_from_accel(2.0 * (1 - (v / 12.0) ** 4 - (s_star / max(gap, 0.1)) ** 2), p)
+    throttle, brake = pedals_from_accel(
+        2.0 * (1 - (v / 12.0) ** 4 - (s_star / max(gap, 0.1)) ** 2), p
+    )
     return np.array([throttle - brake], dtype=np.float32)
 
 
@@ -85,8 +89,10 @@ def main() -> None:
     print(f"map {args.map}, {args.steps} steps, {n_ep} episodes, one process")
     print(f"env (world + renderer + rewards): {args.steps / t_env:8.0f} steps/s")
     print(f"world only (baseline)           : {args.steps / t_base:8.0f} steps/s")
-    print(f"render only                     : {1 / t_render:8.0f} frames/s "
-          f"({t_render * 1e3:.2f} ms/frame)")  # fmt: skip
+    print(
+        f"render only                     : {1 / t_render:8.0f} frames/s "
+        f"({t_render * 1e3:.2f} ms/frame)"
+    )
     print(f"ratio env / world only          : {t_base / t_env:8.2f}")
     print(f"goal >= 1500 steps/s            : {'met' if args.steps / t_env >= 1500 else 'not met'}")
 

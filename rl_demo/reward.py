@@ -1,6 +1,6 @@
-"""Reward terms of the driving benchmark, one function each, with weights from :class:`RewardConfig`.
+"""Reward terms of the driving benchmark, one function each; weights in :class:`RewardConfig`.
 
-``r = beta * r_cog + r_collide * [collision] + omega * r_idle * [speed < idle_speed] + delta * r_gap``
+``r = beta * r_cog + r_collide * [collision] + omega * r_idle * [speed < idle] + delta * r_gap``
 
 The gap term follows the study's authors' public code: with the time gap
 ``t = (gap - standstill_gap) / v_ego``, ``r_gap = +t`` for ``1 <= t < 2`` s, ``max(-1/t, -10)``
@@ -55,8 +55,9 @@ class RewardConfig:
     gap_floor: float = -10.0
 
 
-def time_gap_s(gap_m: np.ndarray | float, ego_speed_mps: np.ndarray | float,
-               standstill_gap_m: float = 4.0) -> np.ndarray:  # fmt: skip
+def time_gap_s(
+    gap_m: np.ndarray | float, ego_speed_mps: np.ndarray | float, standstill_gap_m: float = 4.0
+) -> np.ndarray:
     """``(gap - standstill_gap) / v_ego`` (s); +-inf at standstill (sign of the numerator)."""
     gap = np.asarray(gap_m, dtype=float) - standstill_gap_m
     v = np.asarray(ego_speed_mps, dtype=float)
@@ -65,8 +66,11 @@ def time_gap_s(gap_m: np.ndarray | float, ego_speed_mps: np.ndarray | float,
     return t
 
 
-def r_gap(gap_m: np.ndarray | float, ego_speed_mps: np.ndarray | float,
-          config: RewardConfig = RewardConfig()) -> np.ndarray:  # fmt: skip
+def r_gap(
+    gap_m: np.ndarray | float,
+    ego_speed_mps: np.ndarray | float,
+    config: RewardConfig = RewardConfig(),
+) -> np.ndarray:
     """Gap term: ``+t`` for 1 <= t < 2 s, ``max(-1/t, floor)`` below 1 s, ``max(-t, floor)`` above.
 
     ``t <= 0`` (within the standstill gap) gives the floor.
@@ -79,8 +83,12 @@ def r_gap(gap_m: np.ndarray | float, ego_speed_mps: np.ndarray | float,
     return np.where(t < 1, below, np.where(t < 2, t, above))
 
 
-def ttc_target_s(gap_m: np.ndarray | float, ego_speed_mps: np.ndarray | float,
-                 front_speed_mps: np.ndarray | float, ttc_max_s: float = 5.0) -> np.ndarray:  # fmt: skip
+def ttc_target_s(
+    gap_m: np.ndarray | float,
+    ego_speed_mps: np.ndarray | float,
+    front_speed_mps: np.ndarray | float,
+    ttc_max_s: float = 5.0,
+) -> np.ndarray:
     """``clip(gap / (v_ego - v_front), 0, ttc_max)`` (s): ``ttc_max`` when not closing in."""
     gap = np.asarray(gap_m, dtype=float)
     closing = np.asarray(ego_speed_mps, dtype=float) - np.asarray(front_speed_mps, dtype=float)
@@ -90,8 +98,13 @@ def ttc_target_s(gap_m: np.ndarray | float, ego_speed_mps: np.ndarray | float,
     return np.clip(ttc, 0.0, ttc_max_s)
 
 
-def reward_terms(collided: bool, ego_speed_mps: float, gap_m: float, r_cog: float = 0.0,
-                 config: RewardConfig = RewardConfig()) -> dict[str, float]:  # fmt: skip
+def reward_terms(
+    collided: bool,
+    ego_speed_mps: float,
+    gap_m: float,
+    r_cog: float = 0.0,
+    config: RewardConfig = RewardConfig(),
+) -> dict[str, float]:
     """The unweighted terms of one step: ``cog``, ``collide``, ``idle`` and ``gap``."""
     return {
         "cog": float(r_cog),
@@ -101,7 +114,9 @@ def reward_terms(collided: bool, ego_speed_mps: float, gap_m: float, r_cog: floa
     }
 
 
-def weighted_terms(terms: dict[str, float], config: RewardConfig = RewardConfig()) -> dict[str, float]:
+def weighted_terms(
+    terms: dict[str, float], config: RewardConfig = RewardConfig()
+) -> dict[str, float]:
     """Each term times its weight (``beta``, 1, ``omega``, ``delta``); their sum is the reward."""
     return {
         "cog": config.beta * terms["cog"],

@@ -1,7 +1,8 @@
-"""The benchmark's emergency braking environment: API checks, solvable and not trivial, TTC, r_gap."""
+"""The emergency braking environment: API checks, solvable and not trivial, TTC, r_gap."""
 
 from __future__ import annotations
 
+import importlib
 import math
 
 import numpy as np
@@ -17,7 +18,10 @@ from rl_demo.reward import RewardConfig, r_gap, reward_terms, ttc_target_s  # no
 ENV_ID = "cogreward/EmergencyBraking-v0"
 
 
-def _acc_action(info: dict, p: DriveParams = DriveParams()) -> np.ndarray:
+_PARAMS = DriveParams()
+
+
+def _acc_action(info: dict, p: DriveParams = _PARAMS) -> np.ndarray:
     """A scripted adaptive cruise control: IDM on the gap and speeds in ``info``."""
     v, dv, gap = info["speed"], info["speed"] - info["lead_speed"], info["gap_m"]
     s_star = 4.0 + max(0.0, v * 1.2 + v * dv / (2 * math.sqrt(2.0 * 3.0)))
@@ -139,3 +143,26 @@ def test_ttc_target_formula():
 def test_bad_map_is_refused():
     with pytest.raises(ValueError, match="map must be one of"):
         gym.make(ENV_ID, map="nowhere")
+
+
+def _make_braking():
+    importlib.import_module("rl_demo.envs")  # registers the env in the worker process
+
+    return gym.make(ENV_ID, route_length_m=60.0)
+
+
+@pytest.mark.slow
+def test_runs_in_sb3_subproc_vec_env():
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    vec = SubprocVecEnv([_make_braking, _make_braking])
+    try:
+        vec.seed(3)
+        obs = vec.reset()
+        assert obs.shape == (2, 3, 45, 80) and obs.dtype == np.uint8
+        for _ in range(30):
+            obs, rewards, dones, infos = vec.step(np.full((2, 1), 0.2, dtype=np.float32))
+        assert rewards.shape == (2,) and all("ttc" in i and "rewards" in i for i in infos)
+        assert obs.std() > 10
+    finally:
+        vec.close()

@@ -1,4 +1,4 @@
-"""The benchmark's driving scenarios as Gymnasium environments (highway-env world, dataset renderer).
+"""The benchmark's driving scenarios as Gymnasium environments (highway-env world, our renderer).
 
 Importing this module registers ``cogreward/EmergencyBraking-v0``; without importing it first,
 ``gymnasium.make("rl_demo.envs:cogreward/EmergencyBraking-v0")`` imports it.
@@ -11,4 +11,6 @@ from .braking import BRAKING_MAPS, BrakingConfig, EmergencyBrakingEnv
 __all__ = ["BRAKING_MAPS", "BrakingConfig", "EmergencyBrakingEnv"]
 
 if "cogreward/EmergencyBraking-v0" not in registry:
-    register(id="cogreward/EmergencyBraking-v0", entry_point="rl_demo.envs.braking:EmergencyBrakingEnv")
+    register(
+        id="cogreward/EmergencyBraking-v0", entry_point="rl_demo.envs.braking:EmergencyBrakingEnv"
+    )

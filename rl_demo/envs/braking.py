@@ -112,13 +112,15 @@ class BrakingConfig:
 class _LaneChain:
     """A polyline lane as highway-env edges ``(f"{tag}{i}", f"{tag}{i+1}", 0)``, one per segment."""
 
-    def __init__(self, network: RoadNetwork, tag: str, points: np.ndarray, width: float,
-                 line_types: tuple) -> None:  # fmt: skip
+    def __init__(
+        self, network: RoadNetwork, tag: str, points: np.ndarray, width: float, line_types: tuple
+    ) -> None:
         self.keys = []
         self.lanes = []
         for i in range(len(points) - 1):
-            lane = StraightLane(points[i], points[i + 1], width=width, line_types=line_types,
-                                speed_limit=40.0)  # fmt: skip
+            lane = StraightLane(
+                points[i], points[i + 1], width=width, line_types=line_types, speed_limit=40.0
+            )
             key = (f"{tag}{i}", f"{tag}{i + 1}", 0)
             network.add_lane(key[0], key[1], lane)
             self.keys.append(key)
@@ -140,13 +142,26 @@ class LaneFollowingVehicle(ControlledVehicle):
     It finds its lane by walking the chain (not by searching the whole network).
     """
 
-    def __init__(self, road: HwRoad, chain: _LaneChain, s_m: float, speed: float,
-                 params: DriveParams, dt: float) -> None:  # fmt: skip
+    def __init__(
+        self,
+        road: HwRoad,
+        chain: _LaneChain,
+        s_m: float,
+        speed: float,
+        params: DriveParams,
+        dt: float,
+    ) -> None:
         i = chain.locate(s_m)
         lane = chain.lanes[i]
         lon = s_m - chain.s0[i]
-        super().__init__(None, lane.position(lon, 0.0), lane.heading_at(lon), speed,
-                         target_lane_index=chain.keys[i], target_speed=speed)  # fmt: skip
+        super().__init__(
+            None,
+            lane.position(lon, 0.0),
+            lane.heading_at(lon),
+            speed,
+            target_lane_index=chain.keys[i],
+            target_speed=speed,
+        )
         self.road = road
         self.LENGTH = params.vehicle_length_m
         self.WIDTH = params.vehicle_width_m
@@ -266,8 +281,13 @@ class EmergencyBrakingEnv(AbstractEnv):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, config: BrakingConfig | dict | None = None, r_cog=None,
-                 render_mode: str | None = None, **kwargs) -> None:  # fmt: skip
+    def __init__(
+        self,
+        config: BrakingConfig | dict | None = None,
+        r_cog=None,
+        render_mode: str | None = None,
+        **kwargs,
+    ) -> None:
         if isinstance(config, dict) or config is None:
             config = BrakingConfig(**{**(config or {}), **kwargs})
         elif kwargs:
@@ -279,10 +299,12 @@ class EmergencyBrakingEnv(AbstractEnv):
         self.world: EmergencyBrakingWorld | None = None
         self.time_s = 0.0
         super().__init__(
-            {"simulation_frequency": config.simulation_frequency,
-             "policy_frequency": int(FRAME_RATE)},
+            {
+                "simulation_frequency": config.simulation_frequency,
+                "policy_frequency": int(FRAME_RATE),
+            },
             render_mode=render_mode,
-        )  # fmt: skip
+        )
 
     def define_spaces(self) -> None:
         self.observation_type = SemanticFramesObservation(self, self.cfg.frame_stack)
@@ -295,8 +317,9 @@ class EmergencyBrakingEnv(AbstractEnv):
     def _reset(self) -> None:
         cfg, p = self.cfg, self.params
         rng = np.random.default_rng(int(self.np_random.integers(2**63)))
-        world = EmergencyBrakingWorld(p, rng, cfg.max_duration_s + 1.0, time_gap_s=float(
-            rng.uniform(*p.time_gap_range_s)))  # fmt: skip
+        world = EmergencyBrakingWorld(
+            p, rng, cfg.max_duration_s + 1.0, time_gap_s=float(rng.uniform(*p.time_gap_range_s))
+        )
         self.world = world
         dt = 1.0 / cfg.simulation_frequency
         net = RoadNetwork()
@@ -333,9 +356,8 @@ class EmergencyBrakingEnv(AbstractEnv):
                 self.road.vehicles.append(v)
         behind = self.onc_chain.length - (self.vehicle.s_m - 30.0)
         self.road.vehicles = [
-            v for v in self.road.vehicles
-            if not isinstance(v, OncomingVehicle) or v.s_m < behind
-        ]  # fmt: skip
+            v for v in self.road.vehicles if not isinstance(v, OncomingVehicle) or v.s_m < behind
+        ]
 
     def scene(self) -> SceneState:
         """The highway-env scene as the renderer's :class:`~cogdata.scene.SceneState`."""
@@ -346,11 +368,24 @@ class EmergencyBrakingEnv(AbstractEnv):
             if v is self.vehicle:
                 continue
             kind = "lead" if v is self.lead else "other"
-            vehicles.append(VehicleState(float(v.position[0]), float(v.position[1]),
-                                         float(v.heading), float(v.speed), *size, kind=kind))  # fmt: skip
+            vehicles.append(
+                VehicleState(
+                    float(v.position[0]),
+                    float(v.position[1]),
+                    float(v.heading),
+                    float(v.speed),
+                    *size,
+                    kind=kind,
+                )
+            )
         ego = self.vehicle
-        return SceneState(float(ego.position[0]), float(ego.position[1]), float(ego.heading),
-                          self.world.road, tuple(vehicles))  # fmt: skip
+        return SceneState(
+            float(ego.position[0]),
+            float(ego.position[1]),
+            float(ego.heading),
+            self.world.road,
+            tuple(vehicles),
+        )
 
     # stepping ---------------------------------------------------------------------------------
 
@@ -388,8 +423,9 @@ class EmergencyBrakingEnv(AbstractEnv):
         r_cog = 0.0
         if self.r_cog is not None:
             r_cog = float(np.asarray(self.r_cog(obs[None])).reshape(-1)[0])
-        self._terms = reward_terms(self.vehicle.crashed, self.vehicle.speed, self.gap_m, r_cog,
-                                   self.cfg.reward)  # fmt: skip
+        self._terms = reward_terms(
+            self.vehicle.crashed, self.vehicle.speed, self.gap_m, r_cog, self.cfg.reward
+        )
         return float(sum(weighted_terms(self._terms, self.cfg.reward).values()))
 
     def _is_terminated(self) -> bool:
