@@ -166,3 +166,25 @@ def test_runs_in_sb3_subproc_vec_env():
         assert obs.std() > 10
     finally:
         vec.close()
+
+
+def test_lead_follows_the_scenario_specification():
+    """Lead at most 8 m/s, hard brakings 4-7 s apart: the numbers of ``DriveParams``."""
+    p = DriveParams()
+    env = gym.make(ENV_ID, route_length_m=400.0, max_duration_s=40.0)
+    _, info = env.reset(seed=4)
+    onsets, lead_speeds, braking_before, done = [], [], False, False
+    while not done:
+        _, _, terminated, truncated, info = env.step(_acc_action(info))
+        lead_speeds.append(info["lead_speed"])
+        if info["lead_braking"] and not braking_before:
+            onsets.append(env.unwrapped.time_s)
+        braking_before = info["lead_braking"]
+        done = terminated or truncated
+    assert not info["crashed"]
+    assert max(lead_speeds) <= p.lead_speed_range_mps[1] + 1e-6
+    assert min(lead_speeds) >= p.lead_min_speed_mps - 1e-6
+    gaps = np.diff(onsets)
+    assert len(gaps) >= 3
+    lo, hi = p.brake_interval_range_s
+    assert np.all((gaps >= lo - 0.1) & (gaps <= hi + 0.1))
