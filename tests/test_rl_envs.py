@@ -12,6 +12,7 @@ gym = pytest.importorskip("gymnasium")
 pytest.importorskip("highway_env")
 
 import rl_demo.envs  # noqa: E402,F401  (registers the environments)
+from cogdata.layout import SEMANTIC_CLASSES  # noqa: E402
 from cogdata.scene import DriveParams, pedals_from_accel  # noqa: E402
 from rl_demo.reward import RewardConfig, r_gap, reward_terms, ttc_target_s  # noqa: E402
 
@@ -173,9 +174,10 @@ def test_lead_follows_the_scenario_specification():
     p = DriveParams()
     env = gym.make(ENV_ID, route_length_m=400.0, max_duration_s=40.0)
     _, info = env.reset(seed=4)
-    onsets, lead_speeds, braking_before, done = [], [], False, False
+    onsets, lead_speeds, braking_before, done, classes = [], [], False, False, set()
     while not done:
-        _, _, terminated, truncated, info = env.step(_acc_action(info))
+        obs, _, terminated, truncated, info = env.step(_acc_action(info))
+        classes |= set(np.unique(obs[-1]).tolist())
         lead_speeds.append(info["lead_speed"])
         if info["lead_braking"] and not braking_before:
             onsets.append(env.unwrapped.time_s)
@@ -188,3 +190,6 @@ def test_lead_follows_the_scenario_specification():
     assert len(gaps) >= 3
     lo, hi = p.brake_interval_range_s
     assert np.all((gaps >= lo - 0.1) & (gaps <= hi + 0.1))
+    # The scenario's oncoming traffic is on the road and in the frames.
+    assert SEMANTIC_CLASSES["other_vehicle"] in classes
+    assert SEMANTIC_CLASSES["lead_vehicle"] in classes
