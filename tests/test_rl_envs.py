@@ -1,0 +1,195 @@
+"""The emergency braking environment: API checks, solvable and not trivial, TTC, r_gap."""
+
+from __future__ import annotations
+
+import importlib
+import math
+
+import numpy as np
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+pytest.importorskip("highway_env")
+
+import rl_demo.envs  # noqa: E402,F401  (registers the environments)
+from cogdata.layout import SEMANTIC_CLASSES  # noqa: E402
+from cogdata.scene import DriveParams, pedals_from_accel  # noqa: E402
+from rl_demo.reward import RewardConfig, r_gap, reward_terms, ttc_target_s  # noqa: E402
+
+ENV_ID = "cogreward/EmergencyBraking-v0"
+
+
+_PARAMS = DriveParams()
+
+
+def _acc_action(info: dict, p: DriveParams = _PARAMS) -> np.ndarray:
+    """A scripted adaptive cruise control: IDM on the gap and speeds in ``info``."""
+    v, dv, gap = info["speed"], info["speed"] - info["lead_speed"], info["gap_m"]
+    s_star = 4.0 + max(0.0, v * 1.2 + v * dv / (2 * math.sqrt(2.0 * 3.0)))
+    accel = 2.0 * (1 - (v / 12.0) ** 4 - (s_star / max(gap, 0.1)) ** 2)
+    throttle, brake = pedals_from_accel(accel, p)
+    return np.array([throttle - brake], dtype=np.float32)
+
+
+def _run(env, policy, seed: int) -> tuple[dict, float]:
+    obs, info = env.reset(seed=seed)
+    done, max_lateral = False, 0.0
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy(info))
+        ego = env.unwrapped.vehicle
+        max_lateral = max(max_lateral, abs(ego.lane.local_coordinates(ego.position)[1]))
+        done = terminated or truncated
+    return info, max_lateral
+
+
+def test_gymnasium_and_sb3_check_env():
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make(ENV_ID, route_length_m=60.0)
+    check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(gym.make(ENV_ID, route_length_m=60.0).unwrapped, warn=False)
+
+
+def test_observation_is_a_real_frame_stack():
+    env = gym.make(ENV_ID)
+    obs, _ = env.reset(seed=1)
+    assert obs.shape == (3, 45, 80) and obs.dtype == np.uint8
+    for _ in range(5):
+        obs, *_ = env.step(np.array([0.0], dtype=np.float32))
+    # Sky, terrain, road, marking and the lead vehicle are all in the frame.
+    assert len(np.unique(obs[-1])) >= 4
+    assert obs.std() > 10
+    # The frames differ from step to step (the stack really advances).
+    assert not np.array_equal(obs[0], obs[-1])
+
+
+def test_same_seed_same_episode():
+    a, b = gym.make(ENV_ID), gym.make(ENV_ID)
+    oa, _ = a.reset(seed=5)
+    ob, _ = b.reset(seed=5)
+    for _ in range(20):
+        oa, ra, *_ = a.step(np.array([0.3], dtype=np.float32))
+        ob, rb, *_ = b.step(np.array([0.3], dtype=np.float32))
+    assert np.array_equal(oa, ob) and ra == rb
+
+
+@pytest.mark.parametrize("map_name", ["train", "eval"])
+def test_acc_solves_full_throttle_collides(map_name):
+    env = gym.make(ENV_ID, map=map_name, route_length_m=120.0)
+    acc = [_run(env, _acc_action, seed) for seed in range(5)]
+    completed = [i["route_completion"] >= 1.0 and not i["crashed"] for i, _ in acc]
+    assert np.mean(completed) >= 0.9
+    # The lane controller keeps the car in its lane on the curved road.
+    assert max(lat for _, lat in acc) < 0.5
+    full = [_run(env, lambda i: np.array([1.0], dtype=np.float32), seed)[0] for seed in range(5)]
+    assert np.mean([i["crashed"] for i in full]) > 0.5
+    assert all(i["reward_terms"]["collide"] == -100.0 for i in full if i["crashed"])
+
+
+def test_info_ttc_and_reward_terms_follow_the_formulas():
+    env = gym.make(ENV_ID)
+    _, info = env.reset(seed=2)
+    cfg = RewardConfig()
+    for _ in range(60):
+        _, reward, terminated, _, info = env.step(np.array([0.6], dtype=np.float32))
+        closing = info["speed"] - info["lead_speed"]
+        expected = 5.0 if closing <= 0 else min(max(info["gap_m"] / closing, 0.0), 5.0)
+        assert info["ttc"] == pytest.approx(expected)
+        assert info["reward_terms"]["gap"] == pytest.approx(
+            float(r_gap(info["gap_m"], info["speed"], cfg))
+        )
+        assert reward == pytest.approx(sum(info["rewards"].values()))
+        if terminated:
+            break
+
+
+def test_r_cog_is_called_with_a_batch_and_weighted_by_beta():
+    seen = []
+
+    def r_cog(batch):
+        seen.append(batch.shape)
+        return np.full(len(batch), 0.5)
+
+    env = gym.make(ENV_ID, r_cog=r_cog)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([0.0], dtype=np.float32))
+    assert seen == [(1, 3, 45, 80)]
+    assert info["reward_terms"]["cog"] == 0.5 and info["rewards"]["cog"] == -0.5
+
+
+def test_r_gap_known_values():
+    cfg = RewardConfig()
+    # t = (gap - 4) / v
+    assert r_gap(4 + 1.5 * 10, 10.0, cfg) == pytest.approx(1.5)  # 1 <= t < 2: +t
+    assert r_gap(4 + 1.0 * 10, 10.0, cfg) == pytest.approx(1.0)
+    assert r_gap(4 + 0.5 * 10, 10.0, cfg) == pytest.approx(-2.0)  # t < 1: -1/t
+    assert r_gap(4 + 0.05 * 10, 10.0, cfg) == pytest.approx(-10.0)  # floor
+    assert r_gap(4 + 3.0 * 10, 10.0, cfg) == pytest.approx(-3.0)  # t >= 2: -t
+    assert r_gap(4 + 2.0 * 10, 10.0, cfg) == pytest.approx(-2.0)
+    assert r_gap(4 + 30.0 * 10, 10.0, cfg) == pytest.approx(-10.0)  # floor
+    assert r_gap(2.0, 10.0, cfg) == pytest.approx(-10.0)  # inside 4 m: the floor, not +5
+    assert r_gap(20.0, 0.0, cfg) == pytest.approx(-10.0)  # standing far back
+    terms = reward_terms(True, 0.1, 14.0, 0.0, cfg)
+    assert terms == {"cog": 0.0, "collide": -100.0, "idle": -1.0, "gap": pytest.approx(-10.0)}
+
+
+def test_ttc_target_formula():
+    assert ttc_target_s(10.0, 8.0, 4.0) == pytest.approx(2.5)
+    assert ttc_target_s(30.0, 8.0, 4.0) == pytest.approx(5.0)  # clipped
+    assert ttc_target_s(10.0, 4.0, 8.0) == pytest.approx(5.0)  # opening
+    assert ttc_target_s(-1.0, 8.0, 4.0) == pytest.approx(0.0)
+
+
+def test_bad_map_is_refused():
+    with pytest.raises(ValueError, match="map must be one of"):
+        gym.make(ENV_ID, map="nowhere")
+
+
+def _make_braking():
+    importlib.import_module("rl_demo.envs")  # registers the env in the worker process
+
+    return gym.make(ENV_ID, route_length_m=60.0)
+
+
+@pytest.mark.slow
+def test_runs_in_sb3_subproc_vec_env():
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    vec = SubprocVecEnv([_make_braking, _make_braking])
+    try:
+        vec.seed(3)
+        obs = vec.reset()
+        assert obs.shape == (2, 3, 45, 80) and obs.dtype == np.uint8
+        for _ in range(30):
+            obs, rewards, dones, infos = vec.step(np.full((2, 1), 0.2, dtype=np.float32))
+        assert rewards.shape == (2,) and all("ttc" in i and "rewards" in i for i in infos)
+        assert obs.std() > 10
+    finally:
+        vec.close()
+
+
+def test_lead_follows_the_scenario_specification():
+    """Lead at most 8 m/s, hard brakings 4-7 s apart: the numbers of ``DriveParams``."""
+    p = DriveParams()
+    env = gym.make(ENV_ID, route_length_m=400.0, max_duration_s=40.0)
+    _, info = env.reset(seed=4)
+    onsets, lead_speeds, braking_before, done, classes = [], [], False, False, set()
+    while not done:
+        obs, _, terminated, truncated, info = env.step(_acc_action(info))
+        classes |= set(np.unique(obs[-1]).tolist())
+        lead_speeds.append(info["lead_speed"])
+        if info["lead_braking"] and not braking_before:
+            onsets.append(env.unwrapped.time_s)
+        braking_before = info["lead_braking"]
+        done = terminated or truncated
+    assert not info["crashed"]
+    assert max(lead_speeds) <= p.lead_speed_range_mps[1] + 1e-6
+    assert min(lead_speeds) >= p.lead_min_speed_mps - 1e-6
+    gaps = np.diff(onsets)
+    assert len(gaps) >= 3
+    lo, hi = p.brake_interval_range_s
+    assert np.all((gaps >= lo - 0.1) & (gaps <= hi + 0.1))
+    # The scenario's oncoming traffic is on the road and in the frames.
+    assert SEMANTIC_CLASSES["other_vehicle"] in classes
+    assert SEMANTIC_CLASSES["lead_vehicle"] in classes
