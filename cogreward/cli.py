@@ -17,6 +17,12 @@ from rewardmodel import cli as reward_cli
 logger = logging.getLogger("cogreward")
 
 
+def _read_json(path: Path) -> dict:
+    import json
+
+    return json.loads(Path(path).read_text())
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from cogdata.simulate import SimulationConfig, simulate_dataset
 
@@ -31,6 +37,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     )
     print(f"simulated {args.subjects} subject(s) into {root}")
     print(f"ground truth: {root / 'derivatives' / 'simulation'}")
+    ceiling = _read_json(root / "derivatives" / "simulation" / "simulation.json")["bayes_ceiling"]
+    if "active" in ceiling:
+        print(
+            f"Bayes ceiling of a frame-only classifier on the {ceiling['n_active']} active brake "
+            f"trials: {100 * ceiling['active']:.1f} % (true high fraction "
+            f"{100 * ceiling['high_fraction_active']:.1f} %)"
+        )
     return 0
 
 

@@ -161,9 +161,17 @@ def test_ground_truth_tables(sim_root):
 
 
 def test_plain_average_at_pz_shows_the_p3(sim_root):
-    """A plain average of raw simulated epochs at Pz peaks at 300-500 ms, active > passive."""
+    """A plain average of raw simulated epochs at Pz peaks at 300-500 ms, and the active-passive
+    difference of its 300-500 ms mean is positive and matches the injected difference within
+    3 standard errors (the SE of the difference of the single-trial window means: ~1.5 uV on
+    this small raw fixture, whose blinks and background are not cleaned).
+    """
+    from cogdata.simulate.eeg import DEFAULT_PARAMS
+
     ds = Dataset(sim_root)
-    peaks = {}
+    trials = _truth(sim_root, "trials")
+    sigma = DEFAULT_PARAMS.p3_fwhm_s / (2.0 * np.sqrt(2.0 * np.log(2.0)))
+    peaks, window_means, injected = {}, {}, {}
     for control in ("active", "passive"):
         data = []
         for rec in ds.recordings(task="emergencybraking", control=control):
@@ -173,17 +181,26 @@ def test_plain_average_at_pz_shows_the_p3(sim_root):
                                 tmin=-0.2, tmax=0.8, baseline=(-0.2, 0), picks=["Pz"],
                                 preload=True, reject=None, verbose=False)  # fmt: skip
             data.append(epochs.get_data()[:, 0])
-        evoked = np.concatenate(data).mean(axis=0) * 1e6
+        single = np.concatenate(data) * 1e6
+        evoked = single.mean(axis=0)
         times = epochs.times
         window = (times >= 0) & (times <= 0.8)
         i = np.argmax(evoked[window])
-        peaks[control] = (
-            times[window][i],
-            evoked[window][i],
-            evoked[(times >= 0.3) & (times <= 0.5)].mean(),
-        )
+        peaks[control] = (times[window][i], evoked[window][i])
         assert 0.3 <= peaks[control][0] <= 0.5, f"{control} peak at {peaks[control][0]:.3f} s"
-    assert peaks["active"][2] > peaks["passive"][2] + 1.0, peaks
+        p3_window = (times >= 0.3) & (times <= 0.5)
+        window_means[control] = single[:, p3_window].mean(axis=1)
+        rows = trials[(trials["control"] == control) & (trials["task"] == "emergencybraking")]
+        gauss = np.exp(
+            -0.5 * ((times[p3_window][None, :] - rows["p3_latency_s"].to_numpy()[:, None]) / sigma)
+            ** 2
+        )
+        injected[control] = float((rows["p3_amplitude_uv"].to_numpy()[:, None] * gauss).mean())
+    measured = window_means["active"].mean() - window_means["passive"].mean()
+    se = np.sqrt(sum(w.var(ddof=1) / w.size for w in window_means.values()))
+    expected = injected["active"] - injected["passive"]
+    assert expected > 2.0, injected  # the simulator makes active trials respond more
+    assert measured > 0 and abs(measured - expected) < 3 * se, (measured, expected, se, peaks)
 
 
 def test_trials_view_is_torch_compatible(sim_root):

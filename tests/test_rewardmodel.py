@@ -25,13 +25,9 @@ from rewardmodel import CheckpointError, CognitiveReward, checkpoint, load_model
 from rewardmodel.models import MODEL_NAMES, build_model
 from rewardmodel.speed import random_stacks
 
-#: Simulation of the module: the P3 depends on what a frame shows (criticality, i.e. the gap
-#: and its closing), not on the control mode. With the simulator's defaults the passive base
-#: amplitude (4.5 uV) is below the 6 uV class threshold and the active one (8 uV) above, so
-#: the control mode, which no frame shows, decides the class of ~85 % of trials and a frame
-#: model cannot exceed ~60 % (the accuracy of the true criticality alone).
-SIMULATION = dict(n_subjects=5, seed=11, duration_s=75.0, sessions="braking",
-                  p3_passive_uv=8.0, erp_class_threshold_uv=8.0)  # fmt: skip
+#: Simulation of the module, with the simulator's P3 defaults: whether a trial induces a P3
+#: follows what the frames show (criticality: the gap and its closing), see docs/simulator.md.
+SIMULATION = dict(n_subjects=5, seed=11, duration_s=75.0, sessions="braking")
 
 
 @pytest.fixture(scope="module")

@@ -510,7 +510,10 @@ def test_p3_survives_paired_dataset(tmp_path_factory):
     with_p3 = simulate_dataset(base / "with", SimulationConfig(**common), n_jobs=2)
     without = simulate_dataset(
         base / "without",
-        SimulationConfig(**common, p3_active_uv=0.0, p3_passive_uv=0.0, p3_trial_sd_uv=0.0),
+        SimulationConfig(
+            **common, p3_induced_uv=0.0, p3_induced_sd_uv=0.0, p3_baseline_uv=0.0,
+            p3_baseline_sd_uv=0.0,
+        ),
         n_jobs=2,
     )
     trials = _truth(with_p3, "trials")

@@ -9,15 +9,23 @@ For each participant and session of the study this drives the scenario
 (P3 amplitude and latency, reaction time, gaze, ERP class per trial) and ``simulation.json``
 (seed and every parameter).
 
-The P3 model (all parameters in :class:`SimulationConfig`):
+The P3 model (all parameters in :class:`SimulationConfig`; ``docs/simulator.md`` explains it):
 
-* amplitude at Pz (uV, average reference) =
-  ``base(control) * (1 - gain/2 + gain * criticality) + N(0, trial_sd)``, where ``base`` is
-  larger for active than passive driving and ``criticality`` in [0, 1] is a function of the gap
-  and time-to-collision at brake onset, so that it is visible in the scene frames;
+* each brake trial is **ERP-inducing** with probability
+  ``p_high = sigmoid((criticality - p_high_criticality_mid) / p_high_criticality_scale)`` for
+  active driving, times ``p_high_passive_factor`` for passive driving. ``criticality`` in
+  [0, 1] is a function of the gap and time-to-collision at brake onset
+  (:func:`cogdata.scene.scenario.criticality`), i.e. of what the frames at onset show (the lead
+  vehicle's size and its growth);
+* the true class (``erp_class``) is drawn from ``p_high``: ``high`` (induced) or ``low``;
+* amplitude at Pz (uV, average reference): induced ``N(p3_induced_uv, p3_induced_sd_uv)``
+  (times ``p3_passive_amplitude_factor`` for passive driving), not induced
+  ``N(p3_baseline_uv, p3_baseline_sd_uv)``, clipped at 0;
 * peak latency (s) = ``base + slope * (reaction_time - subject's mean RT) + N(0, sd)``,
-  clipped to a plausible window; passive trials (no response) use the subject's mean RT;
-* ERP class: ``high`` when the amplitude is at or above ``erp_class_threshold_uv``.
+  clipped to a plausible window; passive trials (no response) use the subject's mean RT.
+
+The Bayes ceiling of a frame-only classifier of the true class on the active trials,
+``mean(max(p_high, 1 - p_high))``, is written to ``simulation.json``.
 
 Determinism: every recording draws from its own ``numpy`` generator seeded by
 ``(seed, subject index, session index)``, so the bytes written do not depend on ``n_jobs``.
@@ -76,18 +84,24 @@ class SimulationConfig:
     sessions : {"all", "braking"}
         ``all``: the study's five sessions (emergency braking active/passive x day/night, left
         turn active day); ``braking``: the four emergency-braking sessions only.
-    p3_active_uv, p3_passive_uv : float
-        Mean P3 amplitude at Pz (uV, average reference) at criticality 0.5.
-    p3_criticality_gain : float
-        How strongly criticality scales the amplitude (0: not at all; 1: from 0.5x to 1.5x).
-    p3_trial_sd_uv : float
-        Trial-to-trial amplitude noise (uV).
+    p_high_criticality_mid, p_high_criticality_scale : float
+        Criticality at which an active trial induces a P3 with probability 0.5, and the scale of
+        the logistic (criticality units; 0.04 is about 1 m of gap). The mid point is the median
+        criticality of the drives, so that about half of the active trials induce a P3.
+    p_high_passive_factor : float
+        ``p_high`` of a passive trial relative to an active one in the same scene (passive
+        drivers respond less often).
+    p3_induced_uv, p3_induced_sd_uv : float
+        Mean and trial-to-trial SD of an induced P3 at Pz (uV, average reference), active.
+    p3_passive_amplitude_factor : float
+        Induced P3 of a passive trial relative to an active one (passive drivers respond less
+        strongly).
+    p3_baseline_uv, p3_baseline_sd_uv : float
+        Mean and SD of the small P3 of a trial that induces none (uV at Pz).
     p3_latency_base_s, p3_latency_rt_slope, p3_latency_sd_s : float
         Peak latency at the subject's mean RT; extra latency per s of RT; jitter.
     p3_latency_range_s : tuple of float
         Latencies are clipped to this window.
-    erp_class_threshold_uv : float
-        True class ``high`` at or above this amplitude.
     rt_mean_s, rt_subject_sd_s : float
         Population mean of the subjects' mean reaction times, and its spread.
     """
@@ -96,15 +110,18 @@ class SimulationConfig:
     seed: int = 0
     duration_s: float = 360.0
     sessions: str = "all"
-    p3_active_uv: float = 8.0
-    p3_passive_uv: float = 4.5
-    p3_criticality_gain: float = 0.8
-    p3_trial_sd_uv: float = 1.0
+    p_high_criticality_mid: float = 0.45
+    p_high_criticality_scale: float = 0.04
+    p_high_passive_factor: float = 0.4
+    p3_induced_uv: float = 15.0
+    p3_induced_sd_uv: float = 4.0
+    p3_passive_amplitude_factor: float = 0.7
+    p3_baseline_uv: float = 2.0
+    p3_baseline_sd_uv: float = 1.5
     p3_latency_base_s: float = 0.38
     p3_latency_rt_slope: float = 0.45
     p3_latency_sd_s: float = 0.015
     p3_latency_range_s: tuple[float, float] = (0.29, 0.52)
-    erp_class_threshold_uv: float = 6.0
     rt_mean_s: float = 0.55
     rt_subject_sd_s: float = 0.06
     first_date: str = "2025-03-03T09:00:00+00:00"
@@ -116,6 +133,14 @@ class SimulationConfig:
         if not float(self.duration_s) >= 20:
             raise ValueError(
                 f"--duration-s must be >= 20 s (a few braking trials), got {self.duration_s}"
+            )
+        if not float(self.p_high_criticality_scale) > 0:
+            raise ValueError(
+                f"p_high_criticality_scale must be > 0, got {self.p_high_criticality_scale}"
+            )
+        if not 0 <= float(self.p_high_passive_factor) <= 1:
+            raise ValueError(
+                f"p_high_passive_factor must be in [0, 1], got {self.p_high_passive_factor}"
             )
         if self.sessions not in ("all", "braking"):
             raise ValueError(f"--sessions must be 'all' or 'braking', got {self.sessions!r}")
@@ -158,33 +183,52 @@ def draw_participant(config: SimulationConfig, index: int) -> dict:
     }
 
 
+def p_high_for_trials(criticality: np.ndarray, control: str, config: SimulationConfig) -> np.ndarray:
+    """Probability that each brake trial induces a P3 (see the module docstring)."""
+    crit = np.asarray(criticality, dtype=float)
+    z = (crit - config.p_high_criticality_mid) / config.p_high_criticality_scale
+    p = 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
+    return p if control == "active" else config.p_high_passive_factor * p
+
+
+def bayes_ceiling(p_high: np.ndarray) -> float:
+    """Expected accuracy of the best classifier that knows ``p_high``: mean(max(p, 1 - p))."""
+    p = np.asarray(p_high, dtype=float)
+    return float(np.mean(np.maximum(p, 1.0 - p))) if p.size else float("nan")
+
+
 def p3_for_trials(
     trials: pd.DataFrame, control: str, rt_mean_s: float, config: SimulationConfig,
     rng: np.random.Generator,
 ) -> pd.DataFrame:  # fmt: skip
-    """Decide the P3 amplitude (uV), latency (s) and ERP class of each brake trial."""
-    base = config.p3_active_uv if control == "active" else config.p3_passive_uv
-    crit = trials["criticality"].to_numpy(dtype=float)
-    g = config.p3_criticality_gain
-    amplitude = base * (1 - g / 2 + g * crit) + rng.normal(0, config.p3_trial_sd_uv, len(trials))
+    """Decide ``p_high``, the ERP class, the P3 amplitude (uV) and latency (s) of each trial."""
+    n = len(trials)
+    p_high = p_high_for_trials(trials["criticality"].to_numpy(dtype=float), control, config)
+    induced = rng.random(n) < p_high
+    factor = 1.0 if control == "active" else config.p3_passive_amplitude_factor
+    amplitude = np.where(
+        induced,
+        factor * rng.normal(config.p3_induced_uv, config.p3_induced_sd_uv, n),
+        rng.normal(config.p3_baseline_uv, config.p3_baseline_sd_uv, n),
+    )
+    amplitude = np.maximum(amplitude, 0.0)
     rt = trials["reaction_time_s"].to_numpy(dtype=float)
     rt_eff = np.where(np.isfinite(rt), rt, rt_mean_s)
     latency = (
         config.p3_latency_base_s
         + config.p3_latency_rt_slope * (rt_eff - rt_mean_s)
-        + rng.normal(0, config.p3_latency_sd_s, len(trials))
+        + rng.normal(0, config.p3_latency_sd_s, n)
     )
     latency = np.clip(latency, *config.p3_latency_range_s)
-    out = pd.DataFrame(
+    return pd.DataFrame(
         {
             "onset_s": trials["onset_s"].to_numpy(dtype=float),
+            "p_high": np.round(p_high, 4),
+            "erp_class": np.where(induced, "high", "low"),
             "p3_amplitude_uv": np.round(amplitude, 4),
             "p3_latency_s": np.round(latency, 4),
         }
     )
-    out["erp_class"] = np.where(out["p3_amplitude_uv"] >= config.erp_class_threshold_uv,
-                                "high", "low")  # fmt: skip
-    return out
 
 
 def _events_table(trials: pd.DataFrame, event_type: str) -> pd.DataFrame:
@@ -302,6 +346,7 @@ def simulate_recording(
                 "control": control,
                 "trial": trials["trial"].astype(int).to_numpy(),
                 "onset_s": trials["onset_s"].round(4).to_numpy(),
+                "p_high": p3["p_high"].to_numpy(),
                 "p3_amplitude_uv": p3["p3_amplitude_uv"].to_numpy(),
                 "p3_latency_s": p3["p3_latency_s"].to_numpy(),
                 "reaction_time_s": trials["reaction_time_s"].round(4).to_numpy(),
@@ -427,6 +472,26 @@ def simulate_dataset(
     return out
 
 
+def _ceilings(trials: pd.DataFrame) -> dict:
+    """Bayes ceilings of a frame-only classifier of the true class (see :func:`bayes_ceiling`)."""
+    out: dict = {
+        "definition": "mean(max(p_high, 1 - p_high)): the expected accuracy of the best "
+        "classifier of erp_class that sees only the scene (p_high is a function of the frames "
+        "at onset and the control mode)"
+    }
+    if trials.empty:
+        return out
+    for name, sel in (
+        ("active", trials["control"] == "active"),
+        ("active_gaze_on_lead", (trials["control"] == "active") & trials["gaze_on_lead"]),
+        ("all", np.ones(len(trials), dtype=bool)),
+    ):
+        out[name] = round(bayes_ceiling(trials.loc[sel, "p_high"]), 4)
+        out[f"n_{name}"] = int(np.sum(sel))
+        out[f"high_fraction_{name}"] = round(float((trials.loc[sel, "erp_class"] == "high").mean()), 4)
+    return out
+
+
 def _write_truth(root: Path, config: SimulationConfig, results: list[dict]) -> None:
     deriv = root / "derivatives" / SIMULATION_DERIVATIVE
     recordings = pd.concat([r["recordings"] for r in results], ignore_index=True)
@@ -461,6 +526,7 @@ def _write_truth(root: Path, config: SimulationConfig, results: list[dict]) -> N
             "tool_version": package_versions()["cognitive-reward"],
             "seed": config.seed,
             "parameters": config.to_dict(),
+            "bayes_ceiling": _ceilings(trials),
             "versions": package_versions(),
             "inputs": [],
             "note": "Run time is not recorded here so that the same seed gives the same bytes.",
