@@ -42,14 +42,14 @@ test-all: $(STAMP) node
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 demo: $(STAMP)
-	$(BIN)/cogreward simulate --out $(DEMO)/dataset --subjects 5 --duration-s 120 --seed 0 --n-jobs 2 --overwrite
+	$(BIN)/cogreward simulate --out $(DEMO)/dataset --subjects 8 --duration-s 150 --seed 0 --n-jobs 2 --overwrite
 	$(BIN)/cogreward validate $(DEMO)/dataset
 	$(BIN)/cogreward info $(DEMO)/dataset
 	$(BIN)/cogreward preprocess $(DEMO)/dataset --tasks emergencybraking --n-jobs 2
 	$(BIN)/cogreward erp $(DEMO)/dataset --n-permutations 10000 --n-jobs 2
 	$(BIN)/cogreward labels $(DEMO)/dataset
 	$(BIN)/cogreward export $(DEMO)/dataset --out $(DEMO)/frames --overwrite
-	$(BIN)/cogreward train-reward $(DEMO)/frames --out $(DEMO)/model --models light --overwrite
+	$(BIN)/cogreward train-reward $(DEMO)/frames --out $(DEMO)/model --models light --shuffled-control --overwrite
 	@echo
 	@echo "demo outputs:"
 	@echo "  dataset       $(DEMO)/dataset"

@@ -108,6 +108,7 @@ def _cmd_labels(args: argparse.Namespace) -> int:
             rule=rule,
             subjects=args.subjects,
             task=args.task,
+            conditions=args.conditions,
             progress=not args.quiet,
         )
     except LabelError as exc:
@@ -115,8 +116,10 @@ def _cmd_labels(args: argparse.Namespace) -> int:
         return 1
     bal = summary["class_balance"]
     n = summary["n_trials"]
+    conditions = summary["conditions"]
+    conditions = conditions if isinstance(conditions, str) else ",".join(conditions)
     print(
-        f"labelled {summary['n']} trials: {bal['high']} high / {bal['low']} low "
+        f"labelled {summary['n']} {conditions} trials: {bal['high']} high / {bal['low']} low "
         f"(threshold {summary['threshold_uv']:.3f} uV, {summary['threshold_source']}; "
         f"{summary['rule']['measure']} of {','.join(summary['rule']['channels'])} "
         f"{summary['rule']['window_s'][0]:g}-{summary['rule']['window_s'][1]:g} s)"
@@ -131,8 +134,17 @@ def _cmd_labels(args: argparse.Namespace) -> int:
     if agree and agree.get("n"):
         print(
             f"agreement with the simulator's true class: {100 * agree['accuracy']:.1f} % "
-            f"of {agree['n']} trials"
+            f"of {agree['n']} trials (ceiling of these class counts "
+            f"{100 * agree['balance_ceiling']:.1f} %)"
         )
+        if "measure_vs_true_amplitude" in agree and "measure_dprime" in agree:
+            print(
+                f"measure vs true amplitude: r = {agree['measure_vs_true_amplitude']['r']:.2f}; "
+                f"single-trial SNR d' = {agree['measure_dprime']:.2f} "
+                f"({agree['measure_separation_uv']:.2f} uV between true classes, noise SD "
+                f"{agree['measure_noise_sd_uv']:.2f} uV: about "
+                f"{100 * agree['agreement_expected_from_dprime']:.0f} % expected)"
+            )
     print(f"wrote {out_dir(args.root) / 'labels.tsv'} and labels.json")
     return 0
 
@@ -279,6 +291,13 @@ def add_parsers(sub) -> None:
     )
     p.add_argument(
         "--no-balance", dest="balance", action="store_false", help="use --threshold-uv as given"
+    )
+    p.add_argument(
+        "--conditions",
+        type=_names,
+        default=["active"],
+        help="control modes to label, comma-separated, or 'all' (default active: the driving "
+        "sessions; the balanced threshold is computed on them)",
     )
     _add_epoch_options(p)
     p.set_defaults(func=_cmd_labels)

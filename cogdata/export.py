@@ -53,6 +53,8 @@ MANIFEST_DTYPES: dict[str, str] = {
     "trial_id": "string",
     "onset_s": "float64",
     "measure_uv": "float64",
+    "true_class": "int8",
+    "p_high": "float64",
 }
 KINDS = ("labelled", "unlabelled")
 #: Columns a labels table (``cogreward labels``) must have.
@@ -113,6 +115,39 @@ def _unlabelled_onsets(
         dist = np.abs(times[:, None] - np.asarray(brake_onsets)[None, :]).min(axis=1)
         times = times[dist >= clearance_s]
     return np.round(times, 6)
+
+
+def _with_simulation_truth(manifest: pd.DataFrame, root: Path) -> pd.DataFrame:
+    """Add ``true_class`` (1 high, 0 low, -1 unknown) and ``p_high`` (nan where unknown) from the
+    simulator's ``derivatives/simulation/trials.tsv`` of the dataset, when it has one."""
+    from .layout import SIMULATION_DERIVATIVE
+
+    manifest = manifest.copy()
+    manifest["true_class"] = -1
+    manifest["p_high"] = np.nan
+    path = root / "derivatives" / SIMULATION_DERIVATIVE / "trials.tsv"
+    if not path.exists():
+        return manifest
+    truth = pd.read_csv(
+        path, sep="\t", na_values=["n/a"], keep_default_na=False,
+        dtype={"subject": str, "task": str, "acq": str, "run": str},
+    )  # fmt: skip
+    if not {"erp_class", "trial"} <= set(truth.columns):
+        return manifest
+    truth = truth.assign(
+        acq=truth["acq"].fillna("n/a"), run=truth["run"].fillna("n/a"),
+        true_class=truth["erp_class"].map({"high": 1, "low": 0}).fillna(-1).astype(int),
+        p_high=truth["p_high"] if "p_high" in truth else np.nan,
+    )[["subject", "task", "acq", "run", "trial", "true_class", "p_high"]]  # fmt: skip
+    keys = ["subject", "task", "acq", "run", "trial"]
+    merged = manifest.drop(columns=["true_class", "p_high"]).merge(
+        truth.astype({"trial": "int64"}), on=keys, how="left", validate="many_to_one"
+    )
+    unlabelled = merged["kind"] != "labelled"
+    merged.loc[unlabelled, "true_class"] = -1
+    merged.loc[unlabelled, "p_high"] = np.nan
+    merged["true_class"] = merged["true_class"].fillna(-1).astype(int)
+    return merged
 
 
 def read_labels(path: str | Path) -> pd.DataFrame:
@@ -243,6 +278,7 @@ def export_frames(
         inputs.append(rec.key.frames_path(rec.root))
     manifest = pd.DataFrame(rows)
     manifest.insert(0, "index", np.arange(len(manifest), dtype=np.int64))
+    manifest = _with_simulation_truth(manifest, root)
     manifest = manifest.astype(MANIFEST_DTYPES)
     array = np.concatenate(stacks, axis=0).astype(np.uint8, copy=False)
     labelled = manifest[manifest["kind"] == "labelled"]
@@ -263,6 +299,25 @@ def export_frames(
         "unlabelled_clearance_s": float(unlabelled_clearance_s),
         "dataset": str(root),
     }
+    simulated = manifest["true_class"] >= 0
+    if simulated.any():
+        p = manifest.loc[simulated, "p_high"].to_numpy(dtype=float)
+        meta["simulation"] = {
+            "n_labelled_with_truth": int(simulated.sum()),
+            "label_agreement_with_true_class": round(
+                float(
+                    (
+                        manifest.loc[simulated, "label"] == manifest.loc[simulated, "true_class"]
+                    ).mean()
+                ),
+                4,
+            ),  # fmt: skip
+            "true_high_fraction": round(float(manifest.loc[simulated, "true_class"].mean()), 4),
+            "bayes_ceiling": round(float(np.mean(np.maximum(p, 1.0 - p))), 4),
+            "bayes_ceiling_definition": "mean(max(p_high, 1 - p_high)) over the labelled stacks: "
+            "the expected accuracy against the true class of the best classifier that sees only "
+            "the scene",
+        }
     label_meta = labels.attrs.get("label_rule")
     if label_meta is not None:
         meta["label_rule"] = label_meta

@@ -3,11 +3,14 @@
 Registered in :mod:`cogreward.cli` through :func:`add_parser` and :func:`run`. Writes, into
 ``--out`` (atomically: the folder appears complete or not at all)::
 
-    cv.csv           one row per model and fold: accuracy, balanced accuracy, AUC, F1, n, ...
+    cv.csv           one row per model and fold: accuracy, balanced accuracy, AUC, F1, n, ...,
+                     accuracy_true / auc_true against the simulator's true class, bayes_ceiling
     summary.csv      the study's Table 1: accuracy per fold F1..F5, mean, std, FPS at batch 1
     summary.md       the same as Markdown, with its caption
     history.csv      losses per model, fold and epoch
-    predictions.csv  test-fold probabilities per model and stack (manifest index)
+    predictions.parquet  out-of-fold probability of every stack per model and fold: trial id,
+                     subject, fold, model, probability, label; true class and p_high when the
+                     export is of simulated data (-1 / n/a otherwise)
     folds.json       test and validation subjects of each fold
     model.safetensors, model.json, model.onnx   the final model (see rewardmodel.checkpoint)
     provenance.json  inputs with checksums, parameters, versions, seed, duration
@@ -42,8 +45,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--models", default="light",
         help="comma-separated: light,resnet18,swin_t,convnext_t (default light)",
     )  # fmt: skip
-    p.add_argument("--epochs", type=int, default=40, help="max epochs per fold (default 40)")
-    p.add_argument("--patience", type=int, default=8, help="early-stopping patience (epochs)")
+    p.add_argument("--epochs", type=int, default=60, help="max epochs per fold (default 60)")
+    p.add_argument(
+        "--patience", type=int, default=20, help="early-stopping patience (epochs, default 20)"
+    )
     p.add_argument("--batch-size", type=int, default=32, help="stacks per step (default 32)")
     p.add_argument("--lr", type=float, default=None, help="AdamW learning rate (default: "
                    "per model, light 3e-3, resnet18 1e-3, swin_t/convnext_t 3e-4)")  # fmt: skip
@@ -112,6 +117,9 @@ def _train_reward(args: argparse.Namespace) -> int:
             tables.append(control.table)
             histories.append(control.history.assign(shuffled=True))
             predictions.append(control.predictions.assign(shuffled=True))
+        manifest = export.labelled()
+        predictions = train.with_manifest(pd.concat(predictions, ignore_index=True), manifest)
+        table = train.truth_metrics(pd.concat(tables, ignore_index=True), predictions)
         fps = {}
         with train.deterministic(1):
             for name in models:
@@ -121,28 +129,28 @@ def _train_reward(args: argparse.Namespace) -> int:
                                       frame_shape=data.frame_shape, min_time_s=0.3)
                     for _ in range(3)
                 )  # fmt: skip
-        summary = train.summary_table(cv, fps)
+        summary = train.summary_table(cv, fps, table[~table["shuffled"].astype(bool)])
         if args.shuffled_control:
-            shuffled = train.summary_table(control, {"light": fps.get("light", np.nan)})
+            shuffled = train.summary_table(control, {"light": fps.get("light", np.nan)},
+                                           table[table["shuffled"].astype(bool)])  # fmt: skip
             shuffled["model"] = "light_shuffled"
             shuffled["label"] = "Light CNN, shuffled labels (control)"
             summary = pd.concat([summary, shuffled], ignore_index=True)
-        table = pd.concat(tables, ignore_index=True)
         table.to_csv(tmp / "cv.csv", index=False, float_format="%.4f")
         summary.to_csv(tmp / "summary.csv", index=False)
         note = f"{len(data.labels)} labelled stacks of {len(np.unique(data.subjects))} subjects."
-        markdown = train.summary_markdown(summary, note=note)
+        ceiling = (export.meta.get("simulation") or {}).get("bayes_ceiling")
+        markdown = train.summary_markdown(summary, note=note, bayes_ceiling=ceiling)
         (tmp / "summary.md").write_text(markdown, encoding="utf-8")
         pd.concat(histories, ignore_index=True).to_csv(tmp / "history.csv", index=False,
                                                         float_format="%.5f")  # fmt: skip
-        pd.concat(predictions, ignore_index=True).to_csv(tmp / "predictions.csv", index=False,
-                                                          float_format="%.6f")  # fmt: skip
+        predictions.to_parquet(tmp / "predictions.parquet", index=False)
         folds = [{"fold": f.number, "test_subjects": f.test_subjects,
                   "val_subjects": sorted(np.unique(data.subjects[f.val]).tolist()),
                   "n_train": len(f.train), "n_val": len(f.val), "n_test": len(f.test)}
                  for f in cv.folds]  # fmt: skip
         cio.write_json(tmp / "folds.json", {"seed": args.seed, "folds": folds})
-        outputs = ["cv.csv", "summary.csv", "summary.md", "history.csv", "predictions.csv",
+        outputs = ["cv.csv", "summary.csv", "summary.md", "history.csv", "predictions.parquet",
                    "folds.json"]  # fmt: skip
         if final is not None:
             if final in models:

@@ -192,8 +192,8 @@ def test_plain_average_at_pz_shows_the_p3(sim_root):
         window_means[control] = single[:, p3_window].mean(axis=1)
         rows = trials[(trials["control"] == control) & (trials["task"] == "emergencybraking")]
         gauss = np.exp(
-            -0.5 * ((times[p3_window][None, :] - rows["p3_latency_s"].to_numpy()[:, None]) / sigma)
-            ** 2
+            -0.5
+            * ((times[p3_window][None, :] - rows["p3_latency_s"].to_numpy()[:, None]) / sigma) ** 2
         )
         injected[control] = float((rows["p3_amplitude_uv"].to_numpy()[:, None] * gauss).mean())
     measured = window_means["active"].mean() - window_means["passive"].mean()

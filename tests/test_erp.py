@@ -157,7 +157,10 @@ def test_labels_are_balanced_and_agree_with_the_truth(labelled):
     assert agree["accuracy"] > 0.5, agree
     table = pd.read_csv(out_dir(labelled) / "labels.tsv", sep="\t", dtype={"subject": str})
     kept = table[table["kept"]]
-    assert set(kept["label"]) == {"high", "low"}
+    # by default the active (driving) trials are labelled, the passive ones are not
+    assert summary["conditions"] == ["active"]
+    assert set(kept.loc[kept["control"] == "active", "label"]) == {"high", "low"}
+    assert kept.loc[kept["control"] == "passive", "label"].isna().all()
     assert (table.loc[~table["kept"], "label"].isna()).all()  # n/a for dropped trials
     assert (out_dir(labelled) / "labels_provenance.json").exists()
 
@@ -205,8 +208,9 @@ def exported(labelled, tmp_path_factory):
 def test_export_holds_the_kept_trials_with_their_frames(labelled, exported):
     exp = FrameExport(exported, verify=True)
     labels = pd.read_csv(out_dir(labelled) / "labels.tsv", sep="\t", dtype={"subject": str})
-    kept = labels[labels["kept"]]
+    kept = labels[labels["kept"] & labels["label"].isin(["high", "low"])]
     lab = exp.labelled()
+    assert set(lab["control"]) == {"active"}  # the export follows the labels
     assert len(lab) == len(kept)
     assert exp.meta["class_balance"] == {
         "high": int((kept["label"] == "high").sum()),

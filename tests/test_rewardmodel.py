@@ -84,17 +84,42 @@ def test_folds_grouped_by_subject(export_dir, trained):
 
 def test_high_criticality_scenes_score_higher(reward_root, export_dir, trained):
     """Out-of-fold predictions (each stack scored by a model that never saw its subject)."""
-    pred = pd.read_csv(trained / "predictions.csv")
+    pred = pd.read_parquet(trained / "predictions.parquet")
     pred = pred[(pred["model"] == "light") & ~pred["shuffled"]]
     manifest = FrameExport(export_dir).manifest
     keys = ["subject", "task", "acq", "run", "trial"]
-    joined = pred.merge(manifest[["index", *keys]], on="index").astype({"subject": str, "run": str})
-    joined = joined.merge(read_trials(reward_root)[[*keys, "criticality"]], on=keys)
+    joined = pred.drop(columns=["subject"]).merge(manifest[["index", *keys]], on="index")
+    joined = joined.astype({"subject": str, "run": str})
+    joined = joined.merge(read_trials(reward_root)[[*keys, "criticality", "p_high"]], on=keys)
     assert len(joined) == len(pred)
     low, high = joined["criticality"].quantile([1 / 3, 2 / 3])
-    p_high = joined.loc[joined["criticality"] >= high, "proba"].mean()
-    p_low = joined.loc[joined["criticality"] <= low, "proba"].mean()
+    p_high = joined.loc[joined["criticality"] >= high, "probability"].mean()
+    p_low = joined.loc[joined["criticality"] <= low, "probability"].mean()
     assert p_high > p_low + 0.2, (p_high, p_low)
+    # predictions.parquet carries the simulator's truth of each stack
+    np.testing.assert_allclose(joined["p_high_x"], joined["p_high_y"], atol=1e-9)
+
+
+def test_predictions_and_truth_accuracy(export_dir, trained):
+    """Every labelled stack has one out-of-fold prediction per model; cv.csv's accuracy against
+    the true class is recomputed from them; the Bayes ceiling is in the caption."""
+    pred = pd.read_parquet(trained / "predictions.parquet")
+    light = pred[(pred["model"] == "light") & ~pred["shuffled"]]
+    labelled = FrameExport(export_dir).labelled()
+    assert sorted(light["index"]) == sorted(labelled["index"])
+    assert set(pred.columns) >= {"trial_id", "subject", "fold", "model", "probability", "label",
+                                 "true_class", "p_high"}  # fmt: skip
+    assert (light["true_class"] >= 0).all() and light["p_high"].between(0, 1).all()
+    cv = _cv(trained)
+    row = cv[(cv["model"] == "light") & ~cv["shuffled"]].iloc[0]
+    part = light[light["fold"] == row["fold"]]
+    acc = ((part["probability"] >= 0.5).astype(int) == part["true_class"]).mean()
+    assert abs(row["accuracy_true"] - acc) < 1e-4
+    ceiling = FrameExport(export_dir).meta["simulation"]["bayes_ceiling"]
+    assert (
+        f"Bayes ceiling of a frame-only classifier of the true class on these stacks: "
+        f"{100 * ceiling:.1f} %" in (trained / "summary.md").read_text()
+    )
 
 
 def test_training_is_deterministic(export_dir):
@@ -117,7 +142,7 @@ def test_every_registry_model_maps_stacks_to_logits():
 
 # -- outputs, checkpoint, ONNX ---------------------------------------------------------------
 def test_outputs_and_metadata(export_dir, trained):
-    for name in ("cv.csv", "summary.csv", "summary.md", "history.csv", "predictions.csv",
+    for name in ("cv.csv", "summary.csv", "summary.md", "history.csv", "predictions.parquet",
                  "folds.json", "model.safetensors", "model.json", "model.onnx",
                  "provenance.json"):  # fmt: skip
         assert (trained / name).is_file(), name

@@ -396,6 +396,19 @@ def test_left_turn_drive(turn_drive, renderer):
 # -- gaze --------------------------------------------------------------------------------------
 
 
+def test_blinks_are_not_locked_to_the_trials(braking_drive, braking_gaze):
+    """Blinks are kept out of the trial windows by dropping candidates, not by postponing them:
+    the 100 ms right after each window (0.5-0.6 s after onset) holds no more blinks than the
+    blink rate predicts (postponing put 3-7 blinks there in a 2-minute drive, ~0.5 expected).
+    """
+    onsets = braking_drive.trials["onset_s"].to_numpy()
+    blinks = braking_gaze.blinks["onset_s"].to_numpy()
+    rel = blinks[:, None] - onsets[None, :]
+    after = int(((rel >= 0.5) & (rel < 0.6)).sum())
+    expected = len(blinks) / DURATION_S * 0.1 * len(onsets)
+    assert after <= expected + 3 * np.sqrt(expected), (after, expected)
+
+
 def test_gaze_stream_and_blinks(braking_drive, braking_gaze):
     s = braking_gaze.samples
     assert list(s.columns) == ["timestamp", "x_coordinate", "y_coordinate", "pupil_size"]

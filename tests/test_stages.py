@@ -511,7 +511,10 @@ def test_p3_survives_paired_dataset(tmp_path_factory):
     without = simulate_dataset(
         base / "without",
         SimulationConfig(
-            **common, p3_induced_uv=0.0, p3_induced_sd_uv=0.0, p3_baseline_uv=0.0,
+            **common,
+            p3_induced_uv=0.0,
+            p3_induced_sd_uv=0.0,
+            p3_baseline_uv=0.0,
             p3_baseline_sd_uv=0.0,
         ),
         n_jobs=2,

@@ -198,4 +198,22 @@ def agreement(table: pd.DataFrame, truth: pd.DataFrame, keys: Sequence[str]) -> 
         if sel.any():
             out[f"recall_{cls}"] = round(float(same[sel].mean()), 4)
     out["true_balance"] = merged["erp_class"].value_counts().to_dict()
+    # ceilings: a labelling with these class counts agrees at most 1 - |h_true - h_label|; the
+    # measure's separation of the true classes (d', the single-trial SNR) allows about
+    # Phi(d'/2) for equal-variance Gaussian measures split at their midpoint
+    h_true = float((merged["erp_class"] == "high").mean())
+    h_label = float((merged["label"].astype(str) == "high").mean())
+    out["balance_ceiling"] = round(1.0 - abs(h_true - h_label), 4)
+    if "measure_uv" in merged:
+        m = merged["measure_uv"].astype(float)
+        hi, lo = m[merged["erp_class"] == "high"], m[merged["erp_class"] == "low"]
+        if len(hi) > 1 and len(lo) > 1:
+            from scipy.stats import norm
+
+            pooled = np.sqrt(0.5 * (hi.var(ddof=1) + lo.var(ddof=1)))
+            dprime = float((hi.mean() - lo.mean()) / pooled) if pooled > 0 else float("nan")
+            out["measure_dprime"] = round(dprime, 4)
+            out["measure_separation_uv"] = round(float(hi.mean() - lo.mean()), 4)
+            out["measure_noise_sd_uv"] = round(float(pooled), 4)
+            out["agreement_expected_from_dprime"] = round(float(norm.cdf(dprime / 2.0)), 4)
     return out

@@ -1,4 +1,9 @@
-"""The ``labels`` command: label every kept trial and write ``derivatives/erp/labels.*``.
+"""The ``labels`` command: label the kept trials and write ``derivatives/erp/labels.*``.
+
+By default only the active-driving trials are labelled (the study's driving sessions, whose
+frames train the reward model; its passive sessions are the ERP baseline), with the balanced
+threshold computed on them; ``conditions`` selects other control modes. Trials of other
+conditions keep their row in ``labels.tsv`` with label ``n/a``, so the export leaves them out.
 
 :func:`run_labels` writes ``labels.tsv`` (one row per trial, kept or not, with its drop reason,
 ERP measure and label), ``labels.json`` (the rule, threshold, class balance, drop counts, and
@@ -13,6 +18,7 @@ import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from cogdata import io as cio
@@ -29,6 +35,28 @@ from .outputs import (
     write_description,
 )
 
+#: Control modes labelled by default: the driving sessions.
+DEFAULT_CONDITIONS: tuple[str, ...] = ("active",)
+
+
+def check_conditions(conditions: Sequence[str] | str | None) -> list[str] | None:
+    """The control modes to label (None: all), checked against ``cogdata.layout.CONTROL_MODES``."""
+    from cogdata.layout import CONTROL_MODES
+
+    if conditions is None:
+        return None
+    if isinstance(conditions, str):
+        conditions = [c.strip() for c in conditions.split(",") if c.strip()]
+    conditions = list(conditions)
+    if conditions == ["all"]:
+        return None
+    unknown = [c for c in conditions if c not in CONTROL_MODES]
+    if unknown or not conditions:
+        raise lab.LabelError(
+            f"conditions {conditions}: use one or more of {', '.join(CONTROL_MODES)}, or all"
+        )
+    return conditions
+
 
 def run_labels(
     root: str | Path,
@@ -37,9 +65,16 @@ def run_labels(
     rule: Mapping | None = None,
     subjects: Sequence[str] | None = None,
     task: str | None = None,
+    conditions: Sequence[str] | None = DEFAULT_CONDITIONS,
     progress: bool = False,
 ) -> dict:
-    """Label every kept trial of ``root`` and write ``derivatives/erp/labels.*``.
+    """Label the kept trials of ``root`` and write ``derivatives/erp/labels.*``.
+
+    Parameters
+    ----------
+    conditions : sequence of str | None
+        Control modes whose trials are labelled (default ``("active",)``); None for every
+        trial. The balanced threshold is computed on these trials only.
 
     Returns the summary written to ``labels.json``.
     """
@@ -55,7 +90,18 @@ def run_labels(
             f"{root}: no trial is kept after the gaze and artifact checks "
             f"({len(trials)} trials): nothing to label"
         )
+    conditions = check_conditions(conditions)
+    if conditions is not None:
+        selected = epochs.metadata["control"].astype(str).isin(conditions).to_numpy()
+        if not selected.any():
+            present = sorted(set(epochs.metadata["control"].astype(str)))
+            raise lab.LabelError(
+                f"{root}: no kept trial of condition(s) {', '.join(conditions)} (kept trials are "
+                f"{', '.join(present)}): pass --conditions with one of those, or all"
+            )
+        epochs = epochs[np.flatnonzero(selected)]
     table, summary = lab.label_trials(epochs, rule)
+    summary["conditions"] = list(conditions) if conditions is not None else "all"
     n_trials = trial_counts(trials)
     keep_cols = [*TRIAL_KEYS, "measure_uv", "label"]
     merged = trials.merge(table[keep_cols], on=list(TRIAL_KEYS), how="left")

@@ -66,7 +66,9 @@ class GazeParams:
         A looked-away glance target is at least this far from the lead box (display pixels);
         the rest of ``away_clearance_px - away_distance_px`` absorbs drift and noise.
     blink_rate_per_min : float
-        Mean blink rate (1/min).
+        Mean rate of candidate blinks (1/min); candidates that would overlap a trial window are
+        dropped (not postponed, which would lock them to the trials), so the rate kept is
+        about 10-15 % lower in braking drives.
     blink_duration_range_s : (float, float)
         Blink duration, uniform (s).
     blink_min_interval_s : float
@@ -442,8 +444,12 @@ def simulate_gaze(
     xy[:, 0] = np.clip(xy[:, 0], 0, DISPLAY_SIZE[0] - 1)
     xy[:, 1] = np.clip(xy[:, 1], 0, DISPLAY_SIZE[1] - 1)
 
-    # 5. Blinks: postponed past trial windows and saccades.
-    busy = tl.protected.copy()
+    # 5. Blinks: a renewal process of candidates. A candidate that overlaps a saccade is
+    # postponed past it (saccades are not locked to the trials); one that overlaps a trial
+    # window is dropped, not postponed: postponing to the end of the window piled blinks up at a
+    # fixed latency after every onset and left a systematic dip in the ERP averages.
+    window = tl.protected
+    busy = np.zeros(n, dtype=bool)
     for a, b in sacc:
         busy[max(a - 2, 0) : b + 3] = True
     blinks = []
@@ -451,12 +457,13 @@ def simulate_gaze(
     j = int(rng.uniform(0, mean_interval) * fs)
     while j < n:
         n_b = int(round(rng.uniform(*p.blink_duration_range_s) * fs))
-        while j + n_b < n and busy[j : j + n_b].any():
+        while j + n_b < n and busy[j : j + n_b].any() and not window[j : j + n_b].any():
             j += int(np.flatnonzero(busy[j : j + n_b])[-1]) + 1
         if j + n_b >= n - 1:
             break
-        blinks.append((j, n_b))
-        busy[j : j + n_b] = True
+        if not window[j : j + n_b].any():
+            blinks.append((j, n_b))
+            busy[j : j + n_b] = True
         j += int((p.blink_min_interval_s
                   + rng.exponential(mean_interval - p.blink_min_interval_s)) * fs)  # fmt: skip
     blinking = np.zeros(n, dtype=bool)

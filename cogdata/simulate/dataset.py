@@ -113,11 +113,11 @@ class SimulationConfig:
     p_high_criticality_mid: float = 0.45
     p_high_criticality_scale: float = 0.04
     p_high_passive_factor: float = 0.4
-    p3_induced_uv: float = 15.0
+    p3_induced_uv: float = 17.0
     p3_induced_sd_uv: float = 4.0
     p3_passive_amplitude_factor: float = 0.7
-    p3_baseline_uv: float = 2.0
-    p3_baseline_sd_uv: float = 1.5
+    p3_baseline_uv: float = 1.0
+    p3_baseline_sd_uv: float = 1.0
     p3_latency_base_s: float = 0.38
     p3_latency_rt_slope: float = 0.45
     p3_latency_sd_s: float = 0.015
@@ -183,7 +183,9 @@ def draw_participant(config: SimulationConfig, index: int) -> dict:
     }
 
 
-def p_high_for_trials(criticality: np.ndarray, control: str, config: SimulationConfig) -> np.ndarray:
+def p_high_for_trials(
+    criticality: np.ndarray, control: str, config: SimulationConfig
+) -> np.ndarray:
     """Probability that each brake trial induces a P3 (see the module docstring)."""
     crit = np.asarray(criticality, dtype=float)
     z = (crit - config.p_high_criticality_mid) / config.p_high_criticality_scale
@@ -488,7 +490,9 @@ def _ceilings(trials: pd.DataFrame) -> dict:
     ):
         out[name] = round(bayes_ceiling(trials.loc[sel, "p_high"]), 4)
         out[f"n_{name}"] = int(np.sum(sel))
-        out[f"high_fraction_{name}"] = round(float((trials.loc[sel, "erp_class"] == "high").mean()), 4)
+        out[f"high_fraction_{name}"] = round(
+            float((trials.loc[sel, "erp_class"] == "high").mean()), 4
+        )
     return out
 
 
