@@ -194,6 +194,7 @@ def _cmd_erp(args: argparse.Namespace) -> int:
         seed=args.seed,
         n_jobs=args.n_jobs,
         latency_window=args.latency_window,
+        rt_bins=args.rt_bins,
         subjects=args.subjects,
         task=args.task,
         spatial=not args.no_spatial,
@@ -239,6 +240,12 @@ def add_parsers(sub) -> None:
         type=_floats,
         default=[0.25, 0.6],
         help="P3 peak window, s (default 0.25,0.6)",
+    )
+    p.add_argument(
+        "--rt-bins",
+        type=int,
+        default=5,
+        help="RT quantile bins per subject for the binned latency-RT analysis (default 5)",
     )
     p.add_argument(
         "--no-spatial", action="store_true", help="skip the spatio-temporal test over all channels"

@@ -374,6 +374,16 @@ def test_erp_cluster_is_significant_with_enough_trials(tmp_path_factory):
     lat = _stats(root)["latency_rt"]
     print(f"latency-RT on the powered dataset: r {lat['r']:.3f}, p {lat['p']:.2g}, n {lat['n']}")
     assert lat["r"] > 0 and lat["p"] < 0.01
+    # RT-binned averages recover the simulator's latency-RT slope within 30 %
+    binned = _stats(root)["latency_rt_binned"]
+    truth = _truth(root)
+    active = truth[truth["reaction_time_s"].notna() & truth["gaze_on_lead"].astype(bool)]
+    x = active["reaction_time_s"] - active.groupby("subject")["reaction_time_s"].transform("mean")
+    y = active["p3_latency_s"] - active.groupby("subject")["p3_latency_s"].transform("mean")
+    true_slope = float(np.polyfit(x, y, 1)[0])
+    print(f"binned latency-RT slope {binned['slope']:.3f} (r {binned['r']:.3f}, {binned['n']} "
+          f"bins) against the simulator's {true_slope:.3f}")  # fmt: skip
+    assert abs(binned["slope"] - true_slope) <= 0.3 * true_slope
 
 
 def test_erp_latency_rt_truth(erp_done):

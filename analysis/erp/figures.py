@@ -207,6 +207,7 @@ def plot_latency_rt(
     subject: Sequence[str] | None = None,
     title: str = "Single-trial P3 latency vs reaction time",
     latency_label: str = "P3 latency (ms)",
+    binned: Mapping | None = None,
 ) -> Figure:
     """Scatter of single-trial P3 latency (ms) against reaction time (ms), with the fit line.
 
@@ -221,6 +222,9 @@ def plot_latency_rt(
         Participant of each trial, to colour the points by subject.
     title, latency_label : str
         Axes title and y label (say how the latency was measured).
+    binned : mapping | None
+        ``stats["latency_rt_binned"]``: its RT-bin averages are drawn as diamonds with their
+        within-subject least-squares line.
     """
     rt = np.asarray(reaction_time, float)
     lat = np.asarray(latency, float)
@@ -250,6 +254,19 @@ def plot_latency_rt(
             label += f" (perm. p = {result['p_perm']:.2g})"
         label += f", n = {result.get('n', ok.sum()) if result else ok.sum()}"
         ax.plot(xs * 1e3, (intercept + slope * xs) * 1e3, color="k", lw=1.5, label=label)
+    bins = (binned or {}).get("bins") or []
+    if bins:
+        b_rt = np.array([b["rt_s"] for b in bins]) * 1e3
+        b_lat = np.array([b["latency_s"] for b in bins]) * 1e3
+        label = f"RT-bin averages ({binned['n_bins']} per subject, n = {len(bins)})"
+        ax.scatter(b_rt, b_lat, s=40, marker="D", facecolor="white", edgecolor="k", zorder=3,
+                   label=label)  # fmt: skip
+        if binned.get("slope") is not None:
+            xs = np.array([b_rt.min(), b_rt.max()]) / 1e3
+            ys = binned["intercept"] + binned["slope"] * xs
+            ax.plot(xs * 1e3, ys * 1e3, color="k", lw=1.5, ls="--",
+                    label=f"bins within subjects: slope {binned['slope']:.2f}, "
+                    f"r = {binned['r']:.2f}")  # fmt: skip
     ax.set_xlabel("Reaction time (ms)")
     ax.set_ylabel(latency_label)
     ax.set_title(title)
@@ -353,6 +370,7 @@ def erp_figures(
         figs["latency_rt"] = plot_latency_rt(
             trials[rt_column].to_numpy(float), trials["p3_latency_s"].to_numpy(float),
             result=lat, subject=trials[subject_column].astype(str), latency_label=label,
+            binned=stats.get("latency_rt_binned"),
         )  # fmt: skip
     if "n_trials" in stats:
         figs["drop_reasons"] = plot_drop_reasons(stats["n_trials"])

@@ -199,14 +199,113 @@ def peak_latencies(
     elif method == "peak":
         lat = t_win[np.argmax(signal[:, in_win], axis=1)]
     else:
-        area = np.cumsum(np.clip(signal[:, in_win], 0, None), axis=1)
-        total = area[:, -1:]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            reached = area >= fraction * np.where(total > 0, total, np.inf)
-        idx = np.where(reached.any(axis=1), np.argmax(reached, axis=1), len(t_win) // 2)
-        lat = t_win[idx]
+        lat = fractional_area_latency(signal, times, window, fraction)
     lat = np.asarray(lat, float)
     return (lat, signal) if return_signal else lat
+
+
+def fractional_area_latency(
+    signal: np.ndarray, times: np.ndarray, window: tuple[float, float], fraction: float = 0.5
+) -> np.ndarray:
+    """Time (s) at which each row's positive area in ``window`` reaches ``fraction`` of its total
+    (Luck 2014); the window's middle sample where a row has no positive area."""
+    signal = np.atleast_2d(signal)
+    in_win = (times >= window[0] - 1e-9) & (times <= window[1] + 1e-9)
+    t_win = times[in_win]
+    area = np.cumsum(np.clip(signal[:, in_win], 0, None), axis=1)
+    total = area[:, -1:]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        reached = area >= fraction * np.where(total > 0, total, np.inf)
+    idx = np.where(reached.any(axis=1), np.argmax(reached, axis=1), len(t_win) // 2)
+    return t_win[idx]
+
+
+def latency_rt_binned(
+    epochs: mne.BaseEpochs,
+    *,
+    signal: np.ndarray | None = None,
+    n_bins: int = 5,
+    rt_column: str = "reaction_time",
+    subject_column: str = "subject",
+    window: tuple[float, float] = P3_WINDOW_S,
+    fraction: float = 0.5,
+    **latency_kwargs,
+) -> dict:
+    """P3 latency of RT-binned averages against the bins' mean RT, pooled within subjects.
+
+    Single-trial latencies are noisy, which attenuates their correlation with RT. Averaging
+    trials of similar RT first removes most of that noise: per subject, the trials with a
+    reaction time are split into ``n_bins`` RT quantile bins; the latency of each bin's average
+    (of the spatially filtered signal of :func:`peak_latencies`) is its 50 % fractional-area
+    latency. The bins of all subjects are pooled after centring each subject's bin RTs and
+    latencies on the subject's means (the relation within subjects, which is what a trial's
+    RT predicts), and a least-squares line is fitted.
+
+    Parameters
+    ----------
+    epochs : mne.Epochs
+        Epochs with ``metadata[rt_column]`` and ``metadata[subject_column]``.
+    signal : numpy.ndarray | None
+        The filtered single-trial signals (n_epochs, n_times) from
+        ``peak_latencies(..., return_signal=True)``; None computes them with ``latency_kwargs``.
+    n_bins : int
+        RT quantile bins per subject (subjects with fewer trials than ``2 * n_bins`` are left
+        out).
+
+    Returns
+    -------
+    dict
+        ``slope`` (s of latency per s of RT), ``intercept`` (s; of the line through the pooled
+        means), ``r`` (of the centred bins), ``p``, ``n_bins``, ``n`` (bins pooled),
+        ``n_trials``, ``subjects`` and ``bins`` (subject, bin, n, mean RT, latency); ``slope``
+        None with a ``skipped`` reason when fewer than 3 bins are available.
+    """
+    if int(n_bins) < 2:
+        raise ValueError(f"n_bins must be >= 2, got {n_bins}")
+    n_bins = int(n_bins)
+    md = _metadata(epochs, [rt_column, subject_column])
+    if signal is None:
+        _, signal = peak_latencies(epochs, window=window, return_signal=True, **latency_kwargs)
+    rt = pd.to_numeric(md[rt_column], errors="coerce").to_numpy(float)
+    subjects = md[subject_column].astype(str).to_numpy()
+    times = epochs.times
+    rows = []
+    for subject in sorted(set(subjects[np.isfinite(rt)])):
+        sel = np.flatnonzero((subjects == subject) & np.isfinite(rt))
+        if len(sel) < 2 * n_bins:
+            continue
+        ranks = pd.Series(rt[sel]).rank(method="first").to_numpy()
+        bins = np.minimum(((ranks - 1) * n_bins / len(sel)).astype(int), n_bins - 1)
+        for b in range(n_bins):
+            members = sel[bins == b]
+            average = signal[members].mean(axis=0)
+            lat = float(fractional_area_latency(average, times, window, fraction)[0])
+            rows.append({"subject": subject, "bin": b + 1, "n": int(len(members)),
+                         "rt_s": float(rt[members].mean()), "latency_s": lat})  # fmt: skip
+    out = {
+        "n_bins": n_bins, "n": len(rows), "method": f"fractional area {fraction:g}",
+        "window_s": list(window), "pooling": "within subjects (centred on subject means)",
+    }  # fmt: skip
+    table = pd.DataFrame(rows, columns=["subject", "bin", "n", "rt_s", "latency_s"])
+    out["n_trials"] = int(table["n"].sum()) if len(table) else 0
+    out["subjects"] = sorted(table["subject"].unique().tolist())
+    out["bins"] = [
+        {**r, "rt_s": round(r["rt_s"], 4), "latency_s": round(r["latency_s"], 4)} for r in rows
+    ]
+    if len(table) < 3:
+        return {**out, "slope": None, "intercept": None, "r": None, "p": None,
+                "skipped": f"{len(table)} RT bins: a line needs at least 3 (subjects need "
+                f">= {2 * n_bins} trials with a reaction time)"}  # fmt: skip
+    x = table["rt_s"] - table.groupby("subject")["rt_s"].transform("mean")
+    y = table["latency_s"] - table.groupby("subject")["latency_s"].transform("mean")
+    if np.ptp(x) == 0:
+        return {**out, "slope": None, "intercept": None, "r": None, "p": None,
+                "skipped": "the RT bins have equal means"}  # fmt: skip
+    fit = sp_stats.linregress(x, y)
+    slope = float(fit.slope)
+    intercept = float(table["latency_s"].mean() - slope * table["rt_s"].mean())
+    return {**out, "slope": slope, "intercept": intercept, "r": float(fit.rvalue),
+            "p": float(fit.pvalue)}  # fmt: skip
 
 
 def _pearson(x: np.ndarray, y: np.ndarray, n_permutations: int, seed, level: str) -> dict:

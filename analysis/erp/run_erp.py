@@ -28,6 +28,7 @@ def run_erp(
     seed: int = 0,
     n_jobs: int = 1,
     latency_window: Sequence[float] = (0.25, 0.6),
+    rt_bins: int = 5,
     subjects: Sequence[str] | None = None,
     task: str | None = None,
     spatial: bool = True,
@@ -77,7 +78,7 @@ def run_erp(
         epochs, condition_column=condition_column, conditions=tuple(conditions),
         channels=tuple(channels), n_permutations=n_permutations, seed=seed, spatial=spatial,
         p3_window=tuple(latency_window), n_trials=n_trials, n_jobs=n_jobs,
-        extra_columns=tuple(extra),
+        extra_columns=tuple(extra), n_rt_bins=rt_bins,
     )  # fmt: skip
     # the per-trial table: every trial (kept or dropped, with the reason), with the latencies
     lat_cols = [c for c in table.columns if c == "p3_latency_s" or c.startswith("mean_uv_")]
@@ -104,7 +105,8 @@ def run_erp(
         parameters={
             "epochs": params, "channels": list(channels), "condition_column": condition_column,
             "conditions": list(conditions), "n_permutations": n_permutations,
-            "latency_window": list(latency_window), "spatial": spatial, "n_jobs": n_jobs,
+            "latency_window": list(latency_window), "rt_bins": rt_bins, "spatial": spatial,
+            "n_jobs": n_jobs,
         },
         seed=seed,
         root=root,
@@ -144,6 +146,12 @@ def _summary_lines(stats: Mapping, dest: Path) -> list[str]:
         lines.append(
             f"P3 latency vs RT ({lat.get('level')}): r={lat['r']:.3f}, p={lat['p']:.2g}, "
             f"n={lat['n']}"
+        )
+    binned = stats.get("latency_rt_binned", {})
+    if binned.get("slope") is not None:
+        lines.append(
+            f"P3 latency vs RT, {binned['n_bins']} RT bins per subject: slope "
+            f"{binned['slope']:.3f} s/s, r={binned['r']:.3f}, n={binned['n']} bins"
         )
     figs = stats.get("figures", {})
     if figs:

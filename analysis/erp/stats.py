@@ -42,7 +42,13 @@ from .evoked import (
     evoked_by,
     grand_average_by,
 )
-from .latency import LATENCY_METHODS, SPATIAL_FILTERS, latency_rt, peak_latencies
+from .latency import (
+    LATENCY_METHODS,
+    SPATIAL_FILTERS,
+    latency_rt,
+    latency_rt_binned,
+    peak_latencies,
+)
 
 __all__ = [
     "LATENCY_METHODS",
@@ -55,6 +61,7 @@ __all__ = [
     "evoked_by",
     "grand_average_by",
     "latency_rt",
+    "latency_rt_binned",
     "paired_cluster_test",
     "peak_latencies",
     "trial_table",
@@ -151,6 +158,7 @@ def erp_statistics(
     tmax: float | None = None,
     p3_window: tuple[float, float] = P3_WINDOW_S,
     latency_kwargs: Mapping | None = None,
+    n_rt_bins: int = 5,
     n_trials: Mapping[str, int] | None = None,
     n_jobs: int | None = 1,
     verbose: bool | str | int | None = None,
@@ -170,6 +178,8 @@ def erp_statistics(
     extra_columns : sequence of str
         Further metadata columns whose levels get grand-average peaks (e.g. ``lighting``);
         columns absent from the metadata are skipped.
+    n_rt_bins : int
+        RT quantile bins per subject of :func:`latency_rt_binned`.
 
     The other parameters are those of :func:`cluster_test` and :func:`latency_rt`.
 
@@ -178,7 +188,8 @@ def erp_statistics(
     stats : dict
         ``cluster_test`` (``clusters``, ``n_permutations``, ``channels`` / ``spatial``
         details), ``paired_cluster_test``, ``latency_rt`` (the pooled trial-level ``r``,
-        ``p``, ``p_perm``, ``n``, ``level`` with ``subject_mean`` inside), ``peaks``,
+        ``p``, ``p_perm``, ``n``, ``level`` with ``subject_mean`` inside),
+        ``latency_rt_binned`` (:func:`latency_rt_binned`), ``peaks``,
         ``n_trials`` and ``parameters``.
     trials : pandas.DataFrame
         :func:`trial_table` with the single-trial latencies.
@@ -215,7 +226,12 @@ def erp_statistics(
     if spatial:
         cluster["spatial"] = {k: v for k, v in tests[1].items() if k != "clusters"}
     paired = paired_cluster_test(epochs, channels=channels, subject_column=subject_column, **common)
-    latencies = peak_latencies(epochs, **latency_kwargs)
+    latencies, signal = peak_latencies(epochs, return_signal=True, **latency_kwargs)
+    binned = latency_rt_binned(
+        epochs, signal=signal, n_bins=n_rt_bins, rt_column=rt_column,
+        subject_column=subject_column, window=latency_kwargs["window"],
+        fraction=latency_kwargs.get("fraction", 0.5),
+    )  # fmt: skip
     lat = latency_rt(
         epochs, latencies=latencies, rt_column=rt_column, subject_column=subject_column,
         n_permutations=n_permutations, seed=seed, **latency_kwargs,
@@ -237,6 +253,7 @@ def erp_statistics(
         "cluster_test": cluster,
         "paired_cluster_test": paired,
         "latency_rt": latency_record,
+        "latency_rt_binned": binned,
         "peaks": peaks,
         "n_trials": counts,
         "n_subjects": len(subjects),
