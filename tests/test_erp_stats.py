@@ -319,10 +319,16 @@ def test_figures(stats_and_trials, epochs, tmp_path):
     figs = erp_figures.erp_figures(epochs, stats, trials)
     assert {"erp_Cz", "erp_Pz", "erp_lighting_Cz", "topomaps", "latency_rt",
             "drop_reasons", "erp_subjects"} <= set(figs)  # fmt: skip
-    ax = figs["erp_Pz"].axes[0]
-    legend = [t.get_text() for t in ax.get_legend().get_texts()]
-    assert any("active (n = 3 subjects" in t for t in legend)
-    assert "significant cluster" in legend  # the Pz cluster is shaded
+    # the figure of a channel with a significant cluster shades it (significance itself is
+    # asserted in test_cluster_test_finds_the_p3_difference)
+    significant = {c["channel_or_space"] for c in stats["cluster_test"]["clusters"]
+                   if c.get("significant")}  # fmt: skip
+    assert significant & {"Cz", "Pz"}, stats["cluster_test"]["clusters"]
+    for channel in ("Cz", "Pz"):
+        ax = figs[f"erp_{channel}"].axes[0]
+        legend = [t.get_text() for t in ax.get_legend().get_texts()]
+        assert any("active (n = 3 subjects" in t for t in legend)
+        assert ("significant cluster" in legend) == (channel in significant), (channel, legend)
     assert "µV" in ax.get_ylabel() and "(s)" in ax.get_xlabel()
     paths = erp_figures.save_figures(figs, tmp_path / "figures")
     for path in paths.values():
