@@ -16,7 +16,10 @@ r from ~95 trials varies by +-0.07 from sampling alone). Even an oracle (the tru
 topography as spatial filter and the true Gaussian waveform as matched filter) reaches only 0.68
 on the first: with the simulator's background EEG (~7 uV RMS at Pz, 1/f) the single-trial
 latency error (~30 ms) is of the order of the true latency spread (~47 ms), which bounds any
-single-trial estimate.
+single-trial estimate. (These figures predate the simulator's ERP-inducing trials; with them
+only about half of the active trials carry a P3, the pooled r is ~0.4 and the attenuation is
+explained in ``docs/simulator.md``.) :func:`latency_rt_binned` recovers the latency-RT slope
+from RT-binned averages instead.
 """
 
 from __future__ import annotations
