@@ -160,6 +160,33 @@ def test_ground_truth_tables(sim_root):
     assert sim["seed"] == 7 and sim["parameters"]["duration_s"] == 90.0
 
 
+def test_p3_model_and_bayes_ceiling(sim_root):
+    """The scene decides the ERP: p_high follows criticality, the true class is drawn from it
+    (high fraction matches mean p_high), induced P3s are several uV, and simulation.json holds
+    the frame-only Bayes ceiling mean(max(p, 1 - p)) of the active trials, >= 0.85."""
+    from cogdata.simulate import SimulationConfig
+    from cogdata.simulate.dataset import p_high_for_trials
+
+    trials = _truth(sim_root, "trials")
+    config = SimulationConfig()
+    for control, sel in trials.groupby("control"):
+        expected = p_high_for_trials(sel["criticality"].to_numpy(), control, config)
+        np.testing.assert_allclose(sel["p_high"], expected, atol=2e-3)  # criticality rounded
+        high = sel["erp_class"] == "high"
+        # the class is drawn: its high fraction is mean(p_high) within 3 binomial SEs
+        se = np.sqrt(np.mean(sel["p_high"] * (1 - sel["p_high"])) / len(sel))
+        assert abs(high.mean() - sel["p_high"].mean()) <= 3 * se + 1e-9, control
+        assert sel.loc[high, "p3_amplitude_uv"].mean() > 8 > sel.loc[~high, "p3_amplitude_uv"].max()
+    ceiling = json.loads((sim_root / "derivatives" / "simulation" / "simulation.json").read_text())[
+        "bayes_ceiling"
+    ]
+    active = trials[trials["control"] == "active"]
+    p = active["p_high"].to_numpy()
+    assert ceiling["n_active"] == len(active)
+    assert ceiling["active"] == pytest.approx(np.mean(np.maximum(p, 1 - p)), abs=1e-3)
+    assert ceiling["active"] >= 0.85
+
+
 def test_plain_average_at_pz_shows_the_p3(sim_root):
     """A plain average of raw simulated epochs at Pz peaks at 300-500 ms, and the active-passive
     difference of its 300-500 ms mean is positive and matches the injected difference within
