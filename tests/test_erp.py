@@ -304,6 +304,9 @@ def test_epochs_and_labels_run_on_a_plain_bids_dataset(tmp_path):
     summary = run_labels(root, epoch_params={"event": "target", "source": "raw"},
                          rule={"channels": ["Pz"]})  # fmt: skip
     assert summary["class_balance"]["high"] > 0 and "agreement_with_simulation" not in summary
+    # no control mode recorded: the default (active trials) labels every trial, and says so
+    assert summary["conditions"] == "all" and "no control mode" in summary["conditions_note"]
+    assert summary["n"] == len(epochs)
 
 
 # ------------------------------------------------------------------------- cogreward erp

@@ -74,7 +74,8 @@ def run_labels(
     ----------
     conditions : sequence of str | None
         Control modes whose trials are labelled (default ``("active",)``); None for every
-        trial. The balanced threshold is computed on these trials only.
+        trial. The balanced threshold is computed on these trials only. A dataset that
+        records no control mode has every trial labelled (``conditions_note`` says so).
 
     Returns the summary written to ``labels.json``.
     """
@@ -91,6 +92,12 @@ def run_labels(
             f"({len(trials)} trials): nothing to label"
         )
     conditions = check_conditions(conditions)
+    from cogdata.layout import CONTROL_MODES
+
+    known = epochs.metadata["control"].astype(str).isin(CONTROL_MODES)
+    no_control_mode = conditions is not None and not known.any()
+    if no_control_mode:  # a dataset that records no control mode: every trial is labelled
+        conditions = None
     if conditions is not None:
         selected = epochs.metadata["control"].astype(str).isin(conditions).to_numpy()
         if not selected.any():
@@ -102,6 +109,11 @@ def run_labels(
         epochs = epochs[np.flatnonzero(selected)]
     table, summary = lab.label_trials(epochs, rule)
     summary["conditions"] = list(conditions) if conditions is not None else "all"
+    if no_control_mode:
+        summary["conditions_note"] = (
+            "the dataset records no control mode (scans.tsv / eeg.json): every kept trial "
+            "is labelled"
+        )
     n_trials = trial_counts(trials)
     keep_cols = [*TRIAL_KEYS, "measure_uv", "label"]
     merged = trials.merge(table[keep_cols], on=list(TRIAL_KEYS), how="left")
