@@ -133,16 +133,13 @@ def test_unknown_event_is_one_clear_line(cleaned_root, capsys):
 
 
 def test_labels_are_balanced_and_agree_with_the_truth(labelled):
-    """Balanced mode: a 50/50 split (+-1 trial) with the threshold reported; the ERP measure
-    correlates with the simulator's true P3 amplitude (r > 0, p < 0.01, ~230 trials) and the
-    labels agree with the true class better than chance.
+    """Balanced mode on the active trials (the default): a 50/50 split (+-1 trial) with the
+    threshold reported; the ERP measure correlates with the simulator's true P3 amplitude, and
+    the labels agree with the true class on >= 75 % of the trials (the issue's target).
 
-    Why not the issue's 75 % agreement: on this simulator the single-trial noise in the P3
-    window (1/f background, 6-12 uV RMS) is several times the 2.2 uV spread of the true
-    amplitudes, so the best measure found (docs/labels.md) correlates only r = 0.2-0.43 with
-    the true amplitude after cleaning, and a median split at correlation r agrees about
-    0.5 + asin(r)/pi = 0.56-0.64 with a median-split truth. The test asserts what the data
-    support: the labels carry the truth; the figures are in docs/labels.md.
+    Measured on this fixture (seed 11, 115 active trials): 80.9 % agreement, r = 0.65 with
+    the true amplitude, single-trial d' = 1.63 (5.9 uV between the true classes against a noise
+    SD of 3.6 uV); on the demo (seed 0, 373 trials) 76.1 %. See docs/labels.md.
     """
     summary = pd.read_json(out_dir(labelled) / "labels.json", typ="series")
     bal = summary["class_balance"]
@@ -154,7 +151,8 @@ def test_labels_are_balanced_and_agree_with_the_truth(labelled):
     assert agree["n"] == bal["high"] + bal["low"]
     assert agree["measure_vs_true_amplitude"]["r"] > 0
     assert agree["measure_vs_true_amplitude"]["p"] < 0.01, agree
-    assert agree["accuracy"] > 0.5, agree
+    assert agree["accuracy"] >= 0.75, agree
+    assert agree["balance_ceiling"] >= agree["accuracy"] and agree["measure_dprime"] > 1.0
     table = pd.read_csv(out_dir(labelled) / "labels.tsv", sep="\t", dtype={"subject": str})
     kept = table[table["kept"]]
     # by default the active (driving) trials are labelled, the passive ones are not
