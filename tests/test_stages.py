@@ -433,7 +433,13 @@ def _study_events(rng: np.random.Generator, duration_s: float):
     erp = pd.DataFrame(
         {
             "onset_s": onsets,
-            "p3_amplitude_uv": rng.uniform(5.0, 10.0, onsets.size),
+            # the simulator's default P3 model: about half the trials induce a P3 (17 +- 4 uV
+            # at Pz), the others a small one (1 +- 1 uV); see docs/simulator.md
+            "p3_amplitude_uv": np.where(
+                rng.random(onsets.size) < 0.5,
+                rng.normal(17.0, 4.0, onsets.size),
+                np.maximum(rng.normal(1.0, 1.0, onsets.size), 0.0),
+            ),
             "p3_latency_s": rng.uniform(0.33, 0.47, onsets.size),
         }
     )
