@@ -133,16 +133,13 @@ def test_unknown_event_is_one_clear_line(cleaned_root, capsys):
 
 
 def test_labels_are_balanced_and_agree_with_the_truth(labelled):
-    """Balanced mode: a 50/50 split (+-1 trial) with the threshold reported; the ERP measure
-    correlates with the simulator's true P3 amplitude (r > 0, p < 0.01, ~230 trials) and the
-    labels agree with the true class better than chance.
+    """Balanced mode on the active trials (the default): a 50/50 split (+-1 trial) with the
+    threshold reported; the ERP measure correlates with the simulator's true P3 amplitude, and
+    the labels agree with the true class on >= 75 % of the trials (the issue's target).
 
-    Why not the issue's 75 % agreement: on this simulator the single-trial noise in the P3
-    window (1/f background, 6-12 uV RMS) is several times the 2.2 uV spread of the true
-    amplitudes, so the best measure found (docs/labels.md) correlates only r = 0.2-0.43 with
-    the true amplitude after cleaning, and a median split at correlation r agrees about
-    0.5 + asin(r)/pi = 0.56-0.64 with a median-split truth. The test asserts what the data
-    support: the labels carry the truth; the figures are in docs/labels.md.
+    Measured on this fixture (seed 11, 115 active trials): 80.9 % agreement, r = 0.65 with
+    the true amplitude, single-trial d' = 1.63 (5.9 uV between the true classes against a noise
+    SD of 3.6 uV); on the demo (seed 0, 373 trials) 76.1 %. See docs/labels.md.
     """
     summary = pd.read_json(out_dir(labelled) / "labels.json", typ="series")
     bal = summary["class_balance"]
@@ -154,10 +151,14 @@ def test_labels_are_balanced_and_agree_with_the_truth(labelled):
     assert agree["n"] == bal["high"] + bal["low"]
     assert agree["measure_vs_true_amplitude"]["r"] > 0
     assert agree["measure_vs_true_amplitude"]["p"] < 0.01, agree
-    assert agree["accuracy"] > 0.5, agree
+    assert agree["accuracy"] >= 0.75, agree
+    assert agree["balance_ceiling"] >= agree["accuracy"] and agree["measure_dprime"] > 1.0
     table = pd.read_csv(out_dir(labelled) / "labels.tsv", sep="\t", dtype={"subject": str})
     kept = table[table["kept"]]
-    assert set(kept["label"]) == {"high", "low"}
+    # by default the active (driving) trials are labelled, the passive ones are not
+    assert summary["conditions"] == ["active"]
+    assert set(kept.loc[kept["control"] == "active", "label"]) == {"high", "low"}
+    assert kept.loc[kept["control"] == "passive", "label"].isna().all()
     assert (table.loc[~table["kept"], "label"].isna()).all()  # n/a for dropped trials
     assert (out_dir(labelled) / "labels_provenance.json").exists()
 
@@ -205,8 +206,9 @@ def exported(labelled, tmp_path_factory):
 def test_export_holds_the_kept_trials_with_their_frames(labelled, exported):
     exp = FrameExport(exported, verify=True)
     labels = pd.read_csv(out_dir(labelled) / "labels.tsv", sep="\t", dtype={"subject": str})
-    kept = labels[labels["kept"]]
+    kept = labels[labels["kept"] & labels["label"].isin(["high", "low"])]
     lab = exp.labelled()
+    assert set(lab["control"]) == {"active"}  # the export follows the labels
     assert len(lab) == len(kept)
     assert exp.meta["class_balance"] == {
         "high": int((kept["label"] == "high").sum()),
@@ -300,6 +302,9 @@ def test_epochs_and_labels_run_on_a_plain_bids_dataset(tmp_path):
     summary = run_labels(root, epoch_params={"event": "target", "source": "raw"},
                          rule={"channels": ["Pz"]})  # fmt: skip
     assert summary["class_balance"]["high"] > 0 and "agreement_with_simulation" not in summary
+    # no control mode recorded: the default (active trials) labels every trial, and says so
+    assert summary["conditions"] == "all" and "no control mode" in summary["conditions_note"]
+    assert summary["n"] == len(epochs)
 
 
 # ------------------------------------------------------------------------- cogreward erp
@@ -370,6 +375,16 @@ def test_erp_cluster_is_significant_with_enough_trials(tmp_path_factory):
     lat = _stats(root)["latency_rt"]
     print(f"latency-RT on the powered dataset: r {lat['r']:.3f}, p {lat['p']:.2g}, n {lat['n']}")
     assert lat["r"] > 0 and lat["p"] < 0.01
+    # RT-binned averages recover the simulator's latency-RT slope within 30 %
+    binned = _stats(root)["latency_rt_binned"]
+    truth = _truth(root)
+    active = truth[truth["reaction_time_s"].notna() & truth["gaze_on_lead"].astype(bool)]
+    x = active["reaction_time_s"] - active.groupby("subject")["reaction_time_s"].transform("mean")
+    y = active["p3_latency_s"] - active.groupby("subject")["p3_latency_s"].transform("mean")
+    true_slope = float(np.polyfit(x, y, 1)[0])
+    print(f"binned latency-RT slope {binned['slope']:.3f} (r {binned['r']:.3f}, {binned['n']} "
+          f"bins) against the simulator's {true_slope:.3f}")  # fmt: skip
+    assert abs(binned["slope"] - true_slope) <= 0.3 * true_slope
 
 
 def test_erp_latency_rt_truth(erp_done):

@@ -54,6 +54,7 @@ def run_erp(
     seed: int = 0,
     n_jobs: int = 1,
     latency_window: Sequence[float] = (0.25, 0.6),
+    rt_bins: int = 5,
     subjects: Sequence[str] | None = None,
     task: str | None = None,
     spatial: bool = True,
@@ -89,18 +90,19 @@ def run_erp(
         )
     for value in latency_window:
         check_number("--latency-window", value, low=-5.0, high=5.0, hint=" (s)")
+    check_number("--rt-bins", rt_bins, low=2, high=50, integer=True)
     dest = out_dir(root)
     check_writable(dest, option="derivatives/erp")
     with output_lock(dest / "stats.json", what="`cogreward erp`"):
         return _run_erp(
             root, params, channels, condition_column, conditions, n_permutations, seed, n_jobs,
-            latency_window, subjects, task, spatial, progress, started,
+            latency_window, rt_bins, subjects, task, spatial, progress, started,
         )  # fmt: skip
 
 
 def _run_erp(
     root, params, channels, condition_column, conditions, n_permutations, seed, n_jobs,
-    latency_window, subjects, task, spatial, progress, started,
+    latency_window, rt_bins, subjects, task, spatial, progress, started,
 ) -> dict:  # fmt: skip
     import matplotlib.pyplot as plt
 
@@ -199,7 +201,7 @@ def _run_erp(
         epochs, condition_column=condition_column, conditions=tuple(conditions),
         channels=tuple(channels), n_permutations=n_permutations, seed=seed, spatial=spatial,
         p3_window=tuple(latency_window), n_trials=n_trials, n_jobs=n_jobs,
-        extra_columns=tuple(extra),
+        extra_columns=tuple(extra), n_rt_bins=rt_bins,
     )  # fmt: skip
     # the per-trial table: every trial (kept or dropped, with the reason), with the latencies
     lat_cols = [c for c in table.columns if c == "p3_latency_s" or c.startswith("mean_uv_")]
@@ -239,8 +241,8 @@ def _run_erp(
         parameters={
             "epochs": params, "channels": list(channels), "condition_column": condition_column,
             "conditions": list(conditions), "conditions_from": conditions_from,
-            "n_permutations": n_permutations,
-            "latency_window": list(latency_window), "spatial": spatial, "n_jobs": n_jobs,
+            "n_permutations": n_permutations, "latency_window": list(latency_window),
+            "rt_bins": rt_bins, "spatial": spatial, "n_jobs": n_jobs,
         },
         seed=seed,
         root=root,
@@ -281,6 +283,12 @@ def _summary_lines(stats: Mapping, dest: Path) -> list[str]:
         lines.append(
             f"P3 latency vs RT ({lat.get('level')}): r={lat['r']:.3f}, p={lat['p']:.2g}, "
             f"n={lat['n']}"
+        )
+    binned = stats.get("latency_rt_binned", {})
+    if binned.get("slope") is not None:
+        lines.append(
+            f"P3 latency vs RT, {binned['n_bins']} RT bins per subject: slope "
+            f"{binned['slope']:.3f} s/s, r={binned['r']:.3f}, n={binned['n']} bins"
         )
     figs = stats.get("figures", {})
     if figs:

@@ -42,7 +42,13 @@ from .evoked import (
     evoked_by,
     grand_average_by,
 )
-from .latency import LATENCY_METHODS, SPATIAL_FILTERS, latency_rt, peak_latencies
+from .latency import (
+    LATENCY_METHODS,
+    SPATIAL_FILTERS,
+    latency_rt,
+    latency_rt_binned,
+    peak_latencies,
+)
 
 __all__ = [
     "LATENCY_METHODS",
@@ -55,6 +61,7 @@ __all__ = [
     "evoked_by",
     "grand_average_by",
     "latency_rt",
+    "latency_rt_binned",
     "paired_cluster_test",
     "peak_latencies",
     "trial_table",
@@ -151,6 +158,7 @@ def erp_statistics(
     tmax: float | None = None,
     p3_window: tuple[float, float] = P3_WINDOW_S,
     latency_kwargs: Mapping | None = None,
+    n_rt_bins: int = 5,
     n_trials: Mapping[str, int] | None = None,
     n_jobs: int | None = 1,
     verbose: bool | str | int | None = None,
@@ -171,6 +179,8 @@ def erp_statistics(
     extra_columns : sequence of str
         Further metadata columns whose levels get grand-average peaks (e.g. ``lighting``);
         columns absent from the metadata are skipped.
+    n_rt_bins : int
+        RT quantile bins per subject of :func:`latency_rt_binned`.
 
     The other parameters are those of :func:`cluster_test` and :func:`latency_rt`.
 
@@ -179,7 +189,8 @@ def erp_statistics(
     stats : dict
         ``cluster_test`` (``clusters``, ``n_permutations``, ``channels`` / ``spatial``
         details), ``paired_cluster_test``, ``latency_rt`` (the pooled trial-level ``r``,
-        ``p``, ``p_perm``, ``n``, ``level`` with ``subject_mean`` inside), ``peaks``,
+        ``p``, ``p_perm``, ``n``, ``level`` with ``subject_mean`` inside),
+        ``latency_rt_binned`` (:func:`latency_rt_binned`), ``peaks``,
         ``n_trials`` and ``parameters``.
     trials : pandas.DataFrame
         :func:`trial_table` with the single-trial latencies.
@@ -224,7 +235,12 @@ def erp_statistics(
         cluster["spatial"] = {k: v for k, v in tests[1].items() if k != "clusters"}
     paired = paired_cluster_test(epochs, channels=channels, subject_column=subject_column, **common)
     if no_rt is None:
-        latencies = peak_latencies(epochs, **latency_kwargs)
+        latencies, signal = peak_latencies(epochs, return_signal=True, **latency_kwargs)
+        binned = latency_rt_binned(
+            epochs, signal=signal, n_bins=n_rt_bins, rt_column=rt_column,
+            subject_column=subject_column, window=latency_kwargs["window"],
+            fraction=latency_kwargs.get("fraction", 0.5),
+        )  # fmt: skip
         lat = latency_rt(
             epochs, latencies=latencies, rt_column=rt_column, subject_column=subject_column,
             n_permutations=n_permutations, seed=seed, **latency_kwargs,
@@ -234,6 +250,8 @@ def erp_statistics(
         latencies = None
         latency_record = {"level": "trial", "n": 0, "r": None, "p": None, "p_perm": None,
                           "skipped": no_rt}  # fmt: skip
+        binned = {"slope": None, "intercept": None, "r": None, "p": None,
+                  "n_bins": int(n_rt_bins), "n": 0, "skipped": no_rt}  # fmt: skip
     peaks = {}
     md = _metadata(epochs, [condition_column])
     for column in [condition_column, *extra_columns]:
@@ -250,6 +268,7 @@ def erp_statistics(
         "cluster_test": cluster,
         "paired_cluster_test": paired,
         "latency_rt": latency_record,
+        "latency_rt_binned": binned,
         "peaks": peaks,
         "n_trials": counts,
         "n_subjects": len(subjects),
