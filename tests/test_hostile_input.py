@@ -737,7 +737,8 @@ def test_duplicated_event_is_dropped_and_counted(tiny_copy, capsys):
     """A copied brake-onset row is one trial: labels drops the copy as a duplicate (never
     labelled) and the counts add up."""
     edit_events(tiny_copy, lambda ev: pd.concat([ev.iloc[:1], ev]).reset_index(drop=True))
-    args = ["labels", tiny_copy, "--source", "raw", "--no-gaze-check", "-q"]
+    # every control mode labelled, so that each kept trial has a label (default: active only)
+    args = ["labels", tiny_copy, "--source", "raw", "--no-gaze-check", "--conditions", "all", "-q"]
     code, out, err = run_cli(args, capsys)
     assert code == 0, err
     summary = json.loads((tiny_copy / "derivatives" / "erp" / "labels.json").read_text())
