@@ -57,16 +57,25 @@ def atomic_dir(path: str | Path, *, overwrite: bool = False) -> Iterator[Path]:
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
     try:
         yield tmp
-        if path.exists():
-            old = path.with_name(f".{path.name}.old-{os.getpid()}")
-            os.replace(path, old)
-            os.replace(tmp, path)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, path)
+        replace_dir(tmp, path, old_prefix=f".{path.name}.old-{os.getpid()}-")
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def replace_dir(tmp: Path, path: Path, *, old_prefix: str) -> None:
+    """Move the finished folder ``tmp`` onto ``path`` in one rename.
+
+    A previous ``path`` is first moved aside into a folder named ``old_prefix...`` beside it
+    (so that a killed run's leftovers are recognisable) and removed after the rename.
+    """
+    if not path.exists():
+        os.replace(tmp, path)
+        return
+    old = Path(tempfile.mkdtemp(prefix=old_prefix, dir=path.parent))
+    os.replace(path, old / "previous")
+    os.replace(tmp, path)
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def write_text(path: str | Path, text: str) -> Path:

@@ -40,6 +40,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from .errors import DatasetError
+from .io import replace_dir
 
 #: Name of the provenance record an output folder holds (the key to ``--overwrite``).
 PROVENANCE = "provenance.json"
@@ -326,14 +327,7 @@ def safe_output(
         tmp = make_temp_dir(path.parent, path.name)
         try:
             yield tmp
-            if path.exists():
-                old = Path(tempfile.mkdtemp(prefix=f"{temp_prefix(path.name)}{os.getpid()}-old-",
-                                            dir=path.parent))  # fmt: skip
-                os.replace(path, old / "previous")
-                os.replace(tmp, path)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(tmp, path)
+            replace_dir(tmp, path, old_prefix=f"{temp_prefix(path.name)}{os.getpid()}-old-")
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
