@@ -162,6 +162,26 @@ def test_straight_road_frame_sky_road_terrain(renderer):
     assert road_per_row[ground[-1]] > road_per_row[ground[1]] > 0
 
 
+def test_row_path_classifies_the_ground_as_the_reference(renderer, braking_drive, turn_drive):
+    """The fast row path gives the same frames as one grid look-up per pixel and lane."""
+    scenes = [d.scene_at(t) for d in (braking_drive, turn_drive) for t in np.arange(0, 60, 0.7)]
+    # Poses off the route: any heading (also exactly 0 and along the image rows), off the road.
+    rng = np.random.default_rng(5)
+    arc = PolylineLane.arc((0.0, 0.0), 15.0, -np.pi / 2, np.pi, width=3.0)
+    mixed = Road([StraightLane((-50.0, 0.0), (300.0, 0.0)), PolylineLane(
+        np.column_stack([np.linspace(-50, 300, 80), 3.5 + 2 * np.sin(np.linspace(0, 9, 80))])
+    ), arc], line_types=[("dashed", "solid"), ("solid", "none"), ("dashed", "dashed")])
+    for road in (turn_drive.road, mixed):
+        for heading in (0.0, np.pi / 2, *rng.uniform(-np.pi, np.pi, 12)):
+            x, y = rng.uniform(-20, 60), rng.uniform(-20, 20)
+            scenes.append(SceneState(float(x), float(y), float(heading), road))
+    for scene in scenes:
+        ref = renderer._classify_ground_reference(scene)
+        np.testing.assert_array_equal(renderer._classify_ground_rows(scene), ref)
+    frames = [renderer.render(scene) for scene in scenes]
+    assert len({f.tobytes() for f in frames}) > len(frames) // 2  # real, varied frames
+
+
 def test_lead_vehicle_grows_as_gap_shrinks(renderer):
     road = _straight_road()
     areas, heights = [], []

@@ -15,12 +15,13 @@ is ``(c + 0.5, r + 0.5)``. :func:`frame_to_display` scales them to display pixel
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..layout import DISPLAY_SIZE, FRAME_SHAPE, SEMANTIC_CLASSES
-from .geometry import SceneState
+from .geometry import PolylineLane, SceneState
 
 SKY = SEMANTIC_CLASSES["sky"]
 TERRAIN = SEMANTIC_CLASSES["terrain"]
@@ -151,6 +152,42 @@ class SemanticRenderer:
         self._ground_ab = np.column_stack([ga[in_range], gb[in_range]])
         #: Metres per pixel across the ray at the ground point (depth along the axis / focal).
         self._footprint_m = t[in_range] / f
+        self._rows = self._row_table(t, ga, gb, in_range)
+        if self._rows is not None:
+            self._rows_a_ascending = self._rows[0][::-1].copy()
+            self._ground_box = (
+                (float(self._rows[0].min()), float(self._rows[0].max())),
+                (float(self._rows[5].min()), float(self._rows[6].max())),
+            )
+        self._road_cache: tuple | None = None
+
+    def _row_table(self, t, ga, gb, in_range) -> tuple | None:
+        """The in-range ground pixels as image rows (one forward distance each, contiguous columns).
+
+        Returns ``(a, t, col0, n, p0, b_lo, b_hi)`` per row: forward distance from the eye (m),
+        ray parameter, first column, column count, position of the first pixel in
+        ``_ground_index`` and the row's lateral extent (m); None if a row is not one contiguous
+        run of one forward distance (the fast ground path is then not used).
+        """
+        h, w = self.camera.frame_shape
+        rows, cols = np.divmod(self._ground_index, w)
+        if len(rows) == 0:
+            return None
+        starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+        n = np.diff(np.r_[starts, len(rows)])
+        r = rows[starts]
+        col0 = cols[starts]
+        if not np.array_equal(cols, np.concatenate([np.arange(c, c + k) for c, k in zip(col0, n)])):
+            return None
+        a_all, b_all = self._ground_ab[:, 0], self._ground_ab[:, 1]
+        a = a_all[starts]
+        if not np.array_equal(a_all, np.repeat(a, n)) or not np.all(np.diff(a) < 0):
+            return None
+        t_row = t[r, col0]
+        b_seg = np.split(b_all, starts[1:])
+        b_lo = np.array([x.min() for x in b_seg])
+        b_hi = np.array([x.max() for x in b_seg])
+        return a, t_row, col0, n, starts, b_lo, b_hi
 
     # -- projection ---------------------------------------------------------------------------
 
@@ -253,7 +290,10 @@ class SemanticRenderer:
             *[np.atleast_1d(np.asarray(a, dtype=float)) for a in
               (ego_x, ego_y, ego_heading, x, y, heading, length, width, height)]
         )  # fmt: skip
-        ego_x, ego_y, ego_heading, x, y, heading, length, width, height = args
+        return self._boxes(*args)
+
+    def _boxes(self, ego_x, ego_y, ego_heading, x, y, heading, length, width, height):
+        """:meth:`box_bboxes` on float arrays of one shape ``(T,)``."""
         lx = (_CORNER_BITS[:, 0] - 0.5) * length[:, None]
         ly = (_CORNER_BITS[:, 1] - 0.5) * width[:, None]
         lz = _CORNER_BITS[:, 2] * height[:, None]
@@ -310,6 +350,13 @@ class SemanticRenderer:
     # -- rendering ----------------------------------------------------------------------------
 
     def _classify_ground(self, scene: SceneState) -> np.ndarray:
+        if self._rows is None:
+            return self._classify_ground_reference(scene)
+        return self._classify_ground_rows(scene)
+
+    def _classify_ground_reference(self, scene: SceneState) -> np.ndarray:
+        """Ground classes through each lane's :meth:`~cogdata.scene.geometry.Lane.near_coordinates`
+        (one grid look-up per pixel and lane): the reference the faster row path must equal."""
         ex, ey, c, s = self._eye_world(scene.ego_x, scene.ego_y, scene.ego_heading)
         a, b = self._ground_ab[:, 0], self._ground_ab[:, 1]
         pts = np.column_stack([ex + c * a - s * b, ey + s * a + c * b])
@@ -340,6 +387,192 @@ class SemanticRenderer:
             cls[index] = LANE_MARKING
         return cls
 
+    _CHUNK = 16  # segments per bounding box of the coarse look-up
+
+    def _road_table(self, road) -> dict:
+        """Per-road tables of the row path, built once per road (the last road is kept)."""
+        key = (
+            id(road), tuple(id(lane) for lane in road.lanes), tuple(road.line_types),
+            road.marking_width_m, road.dash_length_m, road.dash_period_m,
+        )  # fmt: skip
+        if self._road_cache is not None and self._road_cache[0] == key:
+            return self._road_cache[2]
+        half_mark = np.maximum(
+            road.marking_width_m / 2, 0.5 * self.min_marking_px * self._footprint_m
+        )
+        max_half_mark = float(half_mark.max())
+        kind_code = {"none": 0, "dashed": 1, "solid": 2}
+        cols: dict[str, list] = {k: [] for k in ("sx", "sy", "ux", "uy", "tlo", "thi", "s0")}
+        seg_lane, seg_m2, lo, hi, chunk_segs, others = [], [], [], [], [], []
+        ends, grows = [], []
+        n_seg = 0
+        for li, lane in enumerate(road.lanes):
+            m = lane.width / 2 + max_half_mark  # the reference path's max_offset_m
+            if not isinstance(lane, PolylineLane):
+                others.append((li, lane, m))
+                continue
+            for k, col in zip(cols, lane._seg_table, strict=True):
+                cols[k].append(col)
+            k = len(lane._seg_len)
+            seg_lane.append(np.full(k, li))
+            seg_m2.append(np.full(k, m * m))
+            a, b = lane.points[:-1], lane.points[1:]
+            grow = m + 1e-6  # covers the rounding of the eye-frame rows
+            lo.append(np.minimum(a, b) - grow)
+            ends.append(np.column_stack([a, b]))
+            grows.append(np.full(k, grow))
+            hi.append(np.maximum(a, b) + grow)
+            ids = np.arange(n_seg, n_seg + k)
+            pad = -len(ids) % self._CHUNK
+            chunk_segs.append(np.r_[ids, np.full(pad, -1)].reshape(-1, self._CHUNK))
+            n_seg += k
+        table = {"others": others, "half_mark": half_mark, "n_lanes": len(road.lanes)}
+        table["half"] = np.array([lane.width / 2 for lane in road.lanes])
+        table["length"] = np.array([lane.length for lane in road.lanes])
+        table["left"] = np.array([kind_code[lt[0]] for lt in road.line_types])
+        table["right"] = np.array([kind_code[lt[1]] for lt in road.line_types])
+        if n_seg:
+            for k, v in cols.items():
+                table[k] = np.concatenate(v)
+            table["lane"] = np.concatenate(seg_lane)
+            table["m2"] = np.concatenate(seg_m2)
+            table["lo"], table["hi"] = np.concatenate(lo), np.concatenate(hi)
+            e = np.concatenate(ends)
+            z0, z1 = e[:, 0] + 1j * e[:, 1], e[:, 2] + 1j * e[:, 3]
+            table["mid"], table["half_vec"] = (z0 + z1) / 2, (z1 - z0) / 2
+            table["grow"] = np.concatenate(grows)
+            segs = np.concatenate(chunk_segs)
+            table["chunk_segs"] = segs
+            first = np.where(segs >= 0, segs, segs[:, :1])
+            c_lo, c_hi = table["lo"][first].min(axis=1), table["hi"][first].max(axis=1)
+            table["chunk_box"] = (c_lo[:, 0], c_lo[:, 1], c_hi[:, 0], c_hi[:, 1])
+        self._road_cache = (key, road, table)  # the road is held so that its id stays unique
+        return table
+
+    def _polyline_candidates(self, table: dict, ex: float, ey: float, c: float, s: float):
+        """(ground point, segment) pairs that can be within ``m`` of each other.
+
+        A point within ``m`` of a segment lies in the segment's bounding box grown by ``m`` in
+        the eye's frame (distances do not depend on the frame); each image row is one forward
+        distance, so a box covers a range of rows and, in each, a range of columns (widened
+        by one column either side against rounding).
+        """
+        a_r, t_r, col0, n_col, p0, _, _ = self._rows
+        (a_lo, a_hi), (b_lo, b_hi) = self._ground_box
+        # World box of the ground in view, against the chunks' boxes (grown by their m).
+        wx = [ex + c * ca - s * cb for ca in (a_lo, a_hi) for cb in (b_lo, b_hi)]
+        wy = [ey + s * ca + c * cb for ca in (a_lo, a_hi) for cb in (b_lo, b_hi)]
+        clo_x, clo_y, chi_x, chi_y = table["chunk_box"]
+        near = np.flatnonzero(
+            (clo_x <= max(wx)) & (chi_x >= min(wx)) & (clo_y <= max(wy)) & (chi_y >= min(wy))
+        )
+        seg = table["chunk_segs"].take(near, axis=0).ravel()
+        seg = seg[seg >= 0]
+        empty = np.empty(0, np.int64), np.empty(0, np.int64)
+        if len(seg) == 0:
+            return empty
+        # Segment boxes in the eye's frame (a forward, b left), as complex numbers: only to
+        # select candidates, grown by 1e-6 m beyond m against their rounding.
+        rot = complex(c, -s)
+        mid = (table["mid"].take(seg) - complex(ex, ey)) * rot
+        half = table["half_vec"].take(seg) * rot
+        ext_a = np.abs(half.real) + table["grow"].take(seg)
+        ext_b = np.abs(half.imag) + table["grow"].take(seg)
+        seg_a_lo, seg_a_hi = mid.real - ext_a, mid.real + ext_a
+        seg_b_lo, seg_b_hi = mid.imag - ext_b, mid.imag + ext_b
+        # Rows by ascending forward distance (the image's rows run from far to near).
+        a_asc = self._rows_a_ascending
+        i0 = np.searchsorted(a_asc, seg_a_lo, side="left")
+        i1 = np.searchsorted(a_asc, seg_a_hi, side="right")
+        count = np.maximum(i1 - i0, 0)
+        if not count.any():
+            return empty
+        offs = np.cumsum(count) - count
+        pair_seg = np.repeat(np.arange(len(seg)), count)
+        ri = len(a_asc) - 1 - (np.repeat(i0 - offs, count) + np.arange(int(count.sum())))
+        cx = self.camera.principal_point[0]
+        k = self.camera.focal_px / t_r[ri]
+        # Column c has its centre at u = c + 0.5 and lateral offset b = -(u - cx) t / f.
+        first = np.maximum(np.ceil(cx - seg_b_hi[pair_seg] * k - 0.5) - 1, col0[ri])
+        stop = np.minimum(np.floor(cx - seg_b_lo[pair_seg] * k - 0.5) + 2, col0[ri] + n_col[ri])
+        count = np.maximum(stop - first, 0).astype(np.int64)
+        offs = np.cumsum(count) - count
+        base = (p0[ri] - col0[ri] + first.astype(np.int64)) - offs
+        point = np.repeat(base, count) + np.arange(int(count.sum()))
+        return point, np.repeat(seg[pair_seg], count)
+
+    def _classify_ground_rows(self, scene: SceneState) -> np.ndarray:
+        """Ground classes, row by row; equal to :meth:`_classify_ground_reference`.
+
+        The same arithmetic per (pixel, segment) as ``PolylineLane.near_coordinates``, on the
+        segments that can be within reach of each row, for all lanes at once.
+        """
+        ex, ey, c, s = self._eye_world(scene.ego_x, scene.ego_y, scene.ego_heading)
+        a, b = self._ground_ab[:, 0], self._ground_ab[:, 1]
+        px = ex + c * a - s * b
+        py = ey + s * a + c * b
+        n = len(px)
+        road = scene.road
+        table = self._road_table(road)
+        lanes_p, lanes_l, lanes_s, lanes_d = [], [], [], []
+        if "sx" in table:
+            point, j = self._polyline_candidates(table, ex, ey, c, s)
+            rel_x = px.take(point) - table["sx"].take(j)
+            rel_y = py.take(point) - table["sy"].take(j)
+            dx, dy = table["ux"].take(j), table["uy"].take(j)
+            along = rel_x * dx + rel_y * dy
+            across = rel_y * dx - rel_x * dy
+            t = np.minimum(np.maximum(along, table["tlo"].take(j)), table["thi"].take(j))
+            gap = along - t
+            dist2 = gap * gap + across * across
+            keep = np.flatnonzero(dist2 <= table["m2"].take(j))
+            point, j, dist2 = point[keep], j[keep], dist2[keep]
+            lane = table["lane"][j]
+            key = lane * n + point
+            # Per (lane, pixel): the nearest segment, the first in segment order on a tie
+            # (as argmin over the reference's ascending candidate lists).
+            best = np.full(table["n_lanes"] * n, np.inf)
+            np.minimum.at(best, key, dist2)
+            win = np.flatnonzero(dist2 == best[key])
+            if len(win) > np.count_nonzero(best < np.inf):  # equally near segments
+                first = np.full(table["n_lanes"] * n, np.iinfo(np.int64).max)
+                np.minimum.at(first, key[win], j[win])
+                win = win[j[win] == first[key[win]]]
+            keep = keep[win]
+            s0 = table["s0"].take(j[win])
+            lanes_p.append(point[win])
+            lanes_l.append(lane[win])
+            lanes_s.append(s0 + t[keep])
+            lanes_d.append(np.copysign(np.sqrt(dist2[win]), across[keep]))
+        if table["others"]:
+            pts = np.column_stack([px, py])
+            for li, lane, m in table["others"]:
+                index, s_l, d_l = lane.near_coordinates(pts, max_offset_m=m)
+                lanes_p.append(index)
+                lanes_l.append(np.full(len(index), li))
+                lanes_s.append(s_l)
+                lanes_d.append(d_l)
+        cls = np.full(n, TERRAIN, dtype=np.uint8)
+        if not lanes_p:
+            return cls
+        point, lane = np.concatenate(lanes_p), np.concatenate(lanes_l)
+        s_l, d_l = np.concatenate(lanes_s), np.concatenate(lanes_d)
+        half = table["half"][lane]
+        along = (s_l >= 0) & (s_l <= table["length"][lane])
+        is_road = along & (np.abs(d_l) <= half)
+        hm = table["half_mark"][point]
+        is_mark = np.zeros(len(point), dtype=bool)
+        for side, kinds in ((1.0, table["left"]), (-1.0, table["right"])):
+            kind = kinds[lane]
+            line = along & (kind > 0) & (np.abs(d_l - side * half) <= hm)
+            dashed = line & (kind == 1)
+            if dashed.any():
+                line[dashed] &= np.mod(s_l[dashed], road.dash_period_m) < road.dash_length_m
+            is_mark |= line
+        cls[point[is_road]] = ROAD
+        cls[point[is_mark]] = LANE_MARKING
+        return cls
+
     def render(self, scene: SceneState) -> np.ndarray:
         """Render one frame.
 
@@ -357,11 +590,16 @@ class SemanticRenderer:
         img.flat[self._ground_index] = self._classify_ground(scene)
         if scene.vehicles:
             vehicles = scene.vehicles
-            arr = np.array([(v.x, v.y, v.heading, v.length, v.width, v.height) for v in vehicles])
-            boxes = self.box_bboxes(
-                scene.ego_x, scene.ego_y, scene.ego_heading,
-                arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4], arr[:, 5],
-            )  # fmt: skip
+            arr = np.array(
+                [
+                    (scene.ego_x, scene.ego_y, scene.ego_heading, v.x, v.y, v.heading,
+                     v.length, v.width, v.height)
+                    for v in vehicles
+                ],
+                dtype=float,
+            ).T  # fmt: skip
+            boxes = self._boxes(*arr)
+            arr = arr[3:].T
             ex, ey, _, _ = self._eye_world(scene.ego_x, scene.ego_y, scene.ego_heading)
             distance = np.hypot(arr[:, 0] - ex, arr[:, 1] - ey)
             h, w = self.camera.frame_shape
@@ -376,9 +614,9 @@ class SemanticRenderer:
 
 def _pixel_span(lo: float, hi: float, n: int) -> tuple[int, int]:
     """Pixels whose centres lie in ``[lo, hi)``; at least the one pixel under the middle."""
-    a = int(np.ceil(lo - 0.5))
-    b = int(np.ceil(hi - 0.5))
+    a = math.ceil(lo - 0.5)
+    b = math.ceil(hi - 0.5)
     if b <= a:
-        a = int(np.clip(np.floor((lo + hi) / 2), 0, n - 1))
+        a = min(max(math.floor((lo + hi) / 2), 0), n - 1)
         b = a + 1
     return max(a, 0), min(b, n)
