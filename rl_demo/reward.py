@@ -98,6 +98,63 @@ def ttc_target_s(
     return np.clip(ttc, 0.0, ttc_max_s)
 
 
+def box_ttc_s(
+    ego_xy: np.ndarray,
+    ego_heading: float,
+    ego_velocity: np.ndarray,
+    other_xy: np.ndarray,
+    other_heading: np.ndarray,
+    other_velocity: np.ndarray,
+    length_m: float = 4.5,
+    width_m: float = 1.8,
+    ttc_max_s: float = 5.0,
+    step_s: float = 0.05,
+) -> float:
+    """Time until the ego's box first overlaps another's at constant velocities (s).
+
+    For crossing traffic, where a gap along one lane is not defined. Boxes keep their
+    headings; overlap by the separating-axis test on a grid of ``step_s``; ``0`` when they
+    overlap now, ``ttc_max_s`` when they do not within it.
+
+    Parameters
+    ----------
+    ego_xy, ego_velocity : array-like, shape (2,)
+        Ego centre (m) and velocity (m/s).
+    ego_heading : float
+        Ego heading (rad).
+    other_xy, other_velocity : array-like, shape (N, 2)
+        The other vehicles' centres (m) and velocities (m/s).
+    other_heading : array-like, shape (N,)
+        Their headings (rad).
+    """
+    other_xy = np.asarray(other_xy, dtype=float).reshape(-1, 2)
+    if len(other_xy) == 0:
+        return float(ttc_max_s)
+    tau = np.arange(0.0, ttc_max_s + 1e-9, step_s)
+    rel = other_xy[:, None, :] - np.asarray(ego_xy, dtype=float)
+    rel_v = np.asarray(other_velocity, dtype=float).reshape(-1, 2) - np.asarray(ego_velocity)
+    d = rel + rel_v[:, None, :] * tau[None, :, None]  # (N, T, 2) centre offsets
+    he = float(ego_heading)
+    ho = np.asarray(other_heading, dtype=float).reshape(-1)
+    axes_e = np.array([[np.cos(he), np.sin(he)], [-np.sin(he), np.cos(he)]])  # (2, 2)
+    axes_o = np.stack(
+        [np.column_stack([np.cos(ho), np.sin(ho)]), np.column_stack([-np.sin(ho), np.cos(ho)])],
+        axis=1,
+    )  # (N, 2, 2)
+    half = np.array([length_m / 2, width_m / 2])
+    axes = np.concatenate([np.broadcast_to(axes_e, axes_o.shape), axes_o], axis=1)  # (N, 4, 2)
+    # Half extents of both boxes projected on each axis: sum_k half_k |a_k . n|.
+    proj_e = np.abs(np.einsum("kj,nij->nik", axes_e, axes)) @ half  # (N, 4)
+    proj_o = np.abs(np.einsum("nkj,nij->nik", axes_o, axes)) @ half
+    sep = np.abs(np.einsum("ntj,nij->nti", d, axes)) > (proj_e + proj_o)[:, None, :]
+    overlap = ~sep.any(axis=2)  # (N, T)
+    hit = overlap.any(axis=1)
+    if not hit.any():
+        return float(ttc_max_s)
+    first = np.argmax(overlap[hit], axis=1)
+    return float(min(tau[first].min(), ttc_max_s))
+
+
 def reward_terms(
     collided: bool,
     ego_speed_mps: float,

@@ -1,4 +1,4 @@
-"""The emergency braking environment: API checks, solvable and not trivial, TTC, r_gap."""
+"""The driving environments: API checks, solvable and not trivial, TTC, r_gap, left-turn ends."""
 
 from __future__ import annotations
 
@@ -17,6 +17,7 @@ from cogdata.scene import DriveParams, pedals_from_accel  # noqa: E402
 from rl_demo.reward import RewardConfig, r_gap, reward_terms, ttc_target_s  # noqa: E402
 
 ENV_ID = "cogreward/EmergencyBraking-v0"
+TURN_ID = "cogreward/LeftTurn-v0"
 
 
 _PARAMS = DriveParams()
@@ -193,3 +194,160 @@ def test_lead_follows_the_scenario_specification():
     # The scenario's oncoming traffic is on the road and in the frames.
     assert SEMANTIC_CLASSES["other_vehicle"] in classes
     assert SEMANTIC_CLASSES["lead_vehicle"] in classes
+
+
+# -- the left turn ---------------------------------------------------------------------------
+
+
+def _reach_time_s(d: float, v: float, a: float = 2.0, v_max: float = 7.0) -> float:
+    """Time to cover ``d`` m from speed ``v`` accelerating at ``a`` up to ``v_max``."""
+    if d <= 0:
+        return 0.0
+    t1 = max(v_max - v, 0.0) / a
+    d1 = v * t1 + 0.5 * a * t1 * t1
+    if d <= d1:
+        return (-v + math.sqrt(v * v + 2 * a * d)) / a
+    return t1 + (d - d1) / v_max
+
+
+def _gap_accepting(info: dict, margin_s: float = 1.0, p: DriveParams = _PARAMS) -> np.ndarray:
+    """A scripted driver: go when every oncoming vehicle clears the conflict zone with a margin
+    before the ego enters it or arrives after the ego has left it; else stop before the zone."""
+    s, v = info["route_s_m"], info["speed"]
+    s_in, s_out = info["conflict_s_m"]
+    x_lo, x_hi = info["conflict_x_m"]
+    go = np.array([1.0 if v < 7.0 else 0.0], dtype=np.float32)
+    if s >= s_in - 0.5:
+        return go  # committed
+    t_in, t_out = _reach_time_s(s_in - s, v), _reach_time_s(s_out - s, v)
+    half = p.vehicle_length_m / 2
+    if all(
+        (x - half - x_hi) / vo > t_out + margin_s or (x + half - x_lo) / vo < t_in - margin_s
+        for x, vo in info["oncoming"]
+    ):
+        return go
+    stop = s_in - 1.0 - s
+    if stop <= 0.3:
+        return np.array([-1.0], dtype=np.float32)
+    accel = float(np.clip(2.0 * (min(5.0, math.sqrt(3.0 * stop)) - v), -8.0, 2.0))
+    throttle, brake = pedals_from_accel(accel, p)
+    return np.array([throttle - brake], dtype=np.float32)
+
+
+def _episode(env, policy, seed: int) -> tuple[dict, float, set]:
+    obs, info = env.reset(seed=seed)
+    done, total, classes = False, 0.0, set()
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(policy(info))
+        total += reward
+        classes |= set(np.unique(obs[-1]).tolist())
+        done = terminated or truncated
+    return info, total, classes
+
+
+def test_left_turn_check_env_and_frames():
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    check_env(gym.make(TURN_ID).unwrapped, skip_render_check=True)
+    sb3_check_env(gym.make(TURN_ID, map="eval").unwrapped, warn=False)
+    env = gym.make(TURN_ID)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (3, 45, 80) and obs.dtype == np.uint8
+    assert SEMANTIC_CLASSES["other_vehicle"] in np.unique(obs)  # the oncoming stream
+    assert set(info["reward_terms"]) == set(info["rewards"]) >= {"exit", "timeout", "cog"}
+
+
+def test_left_turn_gap_acceptance_succeeds_full_throttle_collides():
+    """On the evaluation map a gap-accepting driver succeeds in most episodes (solvable);
+    constant full throttle collides in many (the oncoming vehicles never yield)."""
+    env = gym.make(TURN_ID, map="eval")
+    accept = [_episode(env, _gap_accepting, seed) for seed in range(10)]
+    assert np.mean([i["success"] for i, _, _ in accept]) >= 0.8
+    assert not any(i["crashed"] for i, _, _ in accept)
+    for info, total, classes in accept:
+        if info["success"]:
+            assert info["rewards"]["exit"] == 100.0 and info["route_completion"] == 1.0
+            assert SEMANTIC_CLASSES["road"] in classes and SEMANTIC_CLASSES["lane_marking"] in classes
+    full = [_episode(env, lambda i: np.array([1.0], dtype=np.float32), s)[0] for s in range(10)]
+    assert 0.3 <= np.mean([i["crashed"] for i in full]) < 1.0
+    assert all(i["rewards"]["collide"] == -100.0 and not i["success"] for i in full if i["crashed"])
+
+
+def test_left_turn_timeout_gives_minus_100():
+    from cogdata.scene import IntersectionParams
+
+    env = gym.make(TURN_ID, intersection=IntersectionParams(timeout_s=3.0))
+    _, info = env.reset(seed=1)
+    rewards, done, steps = [], False, 0
+    while not done:
+        _, reward, terminated, truncated, info = env.step(np.array([-1.0], dtype=np.float32))
+        rewards.append(reward)
+        done, steps = terminated or truncated, steps + 1
+    assert terminated and not truncated and steps == 30  # 3 s at 10 Hz
+    assert info["timeout"] and not info["success"] and not info["crashed"]
+    assert info["rewards"]["timeout"] == -100.0 and info["rewards"]["exit"] == 0.0
+    assert info["reward_terms"]["idle"] == -1.0  # standing still
+    assert rewards[-1] == pytest.approx(sum(info["rewards"].values()))
+    assert all(r > -50 for r in rewards[:-1])  # the -100 comes once, at the end
+
+
+def test_box_ttc_known_values():
+    from rl_demo.reward import box_ttc_s
+
+    ego = ((0.0, 0.0), 0.0, (10.0, 0.0))
+    # Head-on in the same lane, 20 m apart, closing at 10 m/s: touch at (20 - 4.5) / 10 s.
+    head_on = box_ttc_s(*ego, [[20.0, 0.0]], [np.pi], [[0.0, 0.0]])
+    assert head_on == pytest.approx(1.55, abs=0.051)
+    # Oncoming in the next lane (3.5 m to the left) passes: no collision.
+    assert box_ttc_s(*ego, [[20.0, 3.5]], [np.pi], [[-5.0, 0.0]]) == 5.0
+    # Crossing at right angles: the other (from the right) reaches the ego's path as it arrives.
+    cross = box_ttc_s(*ego, [[20.0, -10.0]], [np.pi / 2], [[0.0, 5.0]])
+    # Overlap needs |10 t - 20| <= 3.15 and |5 t - 10| <= 3.15: from t = 1.685 s.
+    assert cross == pytest.approx(1.685, abs=0.051)
+    assert box_ttc_s(*ego, [[2.0, 0.5]], [0.0], [[10.0, 0.0]]) == 0.0  # overlapping now
+    assert box_ttc_s(*ego, np.empty((0, 2)), [], np.empty((0, 2))) == 5.0
+
+
+def test_left_turn_ttc_and_same_seed():
+    from rl_demo.reward import box_ttc_s
+
+    a, b = gym.make(TURN_ID), gym.make(TURN_ID)
+    a.reset(seed=7)
+    b.reset(seed=7)
+    u, ttcs = a.unwrapped, []
+    for _ in range(60):
+        oa, ra, ta, _, ia = a.step(np.array([0.5], dtype=np.float32))
+        ob, rb, *_ = b.step(np.array([0.5], dtype=np.float32))
+        assert np.array_equal(oa, ob) and ra == rb
+        ego, stream = u.vehicle, u.stream
+        expected = box_ttc_s(
+            ego.position, ego.heading, ego.velocity, [v.position for v in stream],
+            [v.heading for v in stream], [v.velocity for v in stream],
+        )  # fmt: skip
+        assert ia["ttc"] == pytest.approx(expected)
+        ttcs.append(ia["ttc"])
+        if ta:
+            break
+    assert min(ttcs) < 5.0 and max(ttcs) == 5.0  # it sees conflicts, and their absence
+
+
+def _make_turn():
+    importlib.import_module("rl_demo.envs")
+    return gym.make(TURN_ID)
+
+
+@pytest.mark.slow
+def test_left_turn_runs_in_sb3_subproc_vec_env():
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    vec = SubprocVecEnv([_make_turn, _make_turn])
+    try:
+        vec.seed(3)
+        obs = vec.reset()
+        assert obs.shape == (2, 3, 45, 80) and obs.dtype == np.uint8
+        for _ in range(60):
+            obs, rewards, dones, infos = vec.step(np.full((2, 1), 0.3, dtype=np.float32))
+        assert rewards.shape == (2,) and all("ttc" in i and "rewards" in i for i in infos)
+    finally:
+        vec.close()

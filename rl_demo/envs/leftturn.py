@@ -1,0 +1,340 @@
+"""The unprotected left turn as a Gymnasium environment on highway-env.
+
+The scenario is ``cogdata.scene``'s :class:`~cogdata.scene.LeftTurnIntersection`: the ego
+turns left through the dataset's bend shape (``DriveParams.turn_radius_m``,
+``turn_angle_deg``, ``curve_ramp_m``) across one oncoming lane at a four-way intersection.
+Oncoming vehicles drive at 3-5 m/s, one headway apart (the map's traffic density), follow
+each other and never yield to the ego. The world is highway-env's: the route and the oncoming
+lane become chains of ``StraightLane`` edges, the vehicles are highway-env kinematic vehicles
+with its collision checks; the ego steers along its route with the lane controller.
+
+The episode ends with success at the exit, or with failure on a collision or at the timeout.
+Action, observation and ``info`` are those of the emergency braking environment
+(:mod:`rl_demo.envs.braking`); ``ttc`` is the time until the ego would touch an oncoming
+vehicle at constant velocities (a gap along one lane is not defined for crossing traffic).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from highway_env.envs.common.abstract import AbstractEnv
+from highway_env.road.lane import LineType
+from highway_env.road.road import Road as HwRoad
+from highway_env.road.road import RoadNetwork
+
+from cogdata.layout import FRAME_RATE
+from cogdata.scene import (
+    DriveParams,
+    IntersectionParams,
+    LeftTurnIntersection,
+    SceneState,
+    SemanticRenderer,
+    VehicleState,
+)
+
+from ..reward import RewardConfig, box_ttc_s, reward_terms, weighted_terms
+from .braking import (
+    EgoVehicle,
+    LaneFollowingVehicle,
+    LongitudinalAction,
+    SemanticFramesObservation,
+    _LaneChain,
+)
+
+#: Maps of the left turn: overrides of ``(DriveParams, IntersectionParams)``. ``train`` is the
+#: dataset's bend (radius 20 m, 3.5 m lanes) with oncoming vehicles 3.5-10 s apart; ``eval`` a
+#: tighter intersection (radius 14 m, 3.25 m lanes) with denser traffic (3-9.5 s apart).
+LEFTTURN_MAPS: dict[str, tuple[dict, dict]] = {
+    "train": ({}, {}),
+    "eval": (
+        {"turn_radius_m": 14.0, "lane_width_m": 3.25},
+        {"oncoming_headway_range_s": (3.0, 9.5)},
+    ),
+}
+
+
+@dataclass(frozen=True)
+class LeftTurnConfig:
+    """Configuration of :class:`LeftTurnEnv`.
+
+    Parameters
+    ----------
+    map : {"train", "eval"}
+        Which map (:data:`LEFTTURN_MAPS`).
+    simulation_frequency : int
+        highway-env steps per second (Hz); the agent acts at the frame rate (10 Hz).
+    frame_stack : int
+        Frames per observation.
+    ttc_max_s : float
+        Upper clip of ``info["ttc"]`` (s).
+    exit_reward, timeout_reward : float
+        Reward on reaching the exit, and on the timeout.
+    reward : RewardConfig
+        Weights of the shared reward terms (``r_gap`` is 0: there is no lead vehicle).
+    params : DriveParams
+        The shared scenario specification before the map's overrides.
+    intersection : IntersectionParams
+        The intersection's own numbers before the map's overrides (timeout included).
+    """
+
+    map: str = "train"
+    simulation_frequency: int = 20
+    frame_stack: int = 3
+    ttc_max_s: float = 5.0
+    exit_reward: float = 100.0
+    timeout_reward: float = -100.0
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    params: DriveParams = field(default_factory=DriveParams)
+    intersection: IntersectionParams = field(default_factory=IntersectionParams)
+
+    def __post_init__(self) -> None:
+        if self.map not in LEFTTURN_MAPS:
+            raise ValueError(f"map must be one of {sorted(LEFTTURN_MAPS)}, got {self.map!r}")
+        if self.simulation_frequency % int(FRAME_RATE):
+            raise ValueError(
+                f"simulation_frequency must be a multiple of {int(FRAME_RATE)} Hz, "
+                f"got {self.simulation_frequency}"
+            )
+
+    def specs(self) -> tuple[DriveParams, IntersectionParams]:
+        """The scenario specification with the map's overrides."""
+        drive, inter = LEFTTURN_MAPS[self.map]
+        return (
+            dataclasses.replace(self.params, **drive),
+            dataclasses.replace(self.intersection, **inter),
+        )
+
+
+class StreamVehicle(LaneFollowingVehicle):
+    """Oncoming traffic: keeps its speed, follows the vehicle ahead (IDM), ignores the ego."""
+
+    ahead: StreamVehicle | None = None
+    removed = False
+
+    def longitudinal_accel(self) -> float:
+        p = self.params
+        v, v0 = self.speed, self.target_speed
+        accel = p.max_accel_mps2 * (1 - (v / v0) ** 4)
+        ahead = self.ahead
+        if ahead is not None and not ahead.removed:
+            gap = ahead.s_m - self.s_m - p.vehicle_length_m
+            dv = v - ahead.speed
+            s_star = p.min_gap_m + max(
+                0.0, v * 1.0 + v * dv / (2 * math.sqrt(p.max_accel_mps2 * p.comfort_decel_mps2))
+            )
+            accel -= p.max_accel_mps2 * (s_star / max(gap, 0.1)) ** 2
+        return accel
+
+
+class LeftTurnEnv(AbstractEnv):
+    """Turn left across oncoming traffic that never yields; reach the exit in time.
+
+    Parameters
+    ----------
+    config : LeftTurnConfig | dict | None
+        Configuration; a dict sets fields of :class:`LeftTurnConfig`.
+    r_cog : callable | None
+        Cognitive reward: a batch of observations ``(N, 3, 45, 80)`` to ``(N,)``; None gives 0.
+    render_mode : None
+        highway-env's own pygame rendering is not offered; observations are the frames.
+
+    ``info`` holds ``ttc`` (:func:`~rl_demo.reward.box_ttc_s`: time until the ego's box would
+    overlap an oncoming vehicle's at constant velocities, 0.05 s steps, clipped to [0, 5] s), ``speed``, ``crashed``, ``success`` (exit reached),
+    ``timeout``, ``route_completion``, ``route_s_m`` (along the route), ``conflict_s_m``
+    (where the route enters and leaves the oncoming lane), ``conflict_x_m`` (the x range of the
+    route there), ``oncoming`` (per oncoming vehicle not yet past it: x (m) and speed (m/s)),
+    ``reward_terms`` (unweighted) and ``rewards`` (weighted: they sum to the reward).
+    """
+
+    metadata = {"render_modes": []}
+    TERMS = ("cog", "collide", "idle", "gap", "exit", "timeout")
+
+    def __init__(
+        self,
+        config: LeftTurnConfig | dict | None = None,
+        r_cog=None,
+        render_mode: str | None = None,
+        **kwargs,
+    ) -> None:
+        if isinstance(config, dict) or config is None:
+            config = LeftTurnConfig(**{**(config or {}), **kwargs})
+        elif kwargs:
+            config = dataclasses.replace(config, **kwargs)
+        self.cfg: LeftTurnConfig = config
+        self.params, self.inter = config.specs()
+        self.r_cog = r_cog
+        self.renderer = SemanticRenderer()
+        self.world: LeftTurnIntersection | None = None
+        self.time_s = 0.0
+        super().__init__(
+            {
+                "simulation_frequency": config.simulation_frequency,
+                "policy_frequency": int(FRAME_RATE),
+            },
+            render_mode=render_mode,
+        )
+
+    def define_spaces(self) -> None:
+        self.observation_type = SemanticFramesObservation(self, self.cfg.frame_stack)
+        self.action_type = LongitudinalAction(self)
+        self.observation_space = self.observation_type.space()
+        self.action_space = self.action_type.space()
+
+    # scene ----------------------------------------------------------------------------------
+
+    def _reset(self) -> None:
+        p = self.params
+        rng = np.random.default_rng(int(self.np_random.integers(2**63)))
+        world = LeftTurnIntersection(p, self.inter, rng)
+        self.world = world
+        self._dt = dt = 1.0 / self.cfg.simulation_frequency
+        net = RoadNetwork()
+        n, c = LineType.NONE, LineType.CONTINUOUS
+        self.ego_chain = _LaneChain(net, "e", world.path.points, p.lane_width_m, (n, n))
+        self.onc_chain = _LaneChain(net, "o", world.oncoming_lane.points, p.lane_width_m, (n, c))
+        self._onc_x0 = float(world.oncoming_lane.points[0, 0])  # chain s = x0 - x
+        self.road = HwRoad(network=net, np_random=self.np_random)
+        ego = EgoVehicle(self.road, self.ego_chain, world.ego_s0, world.ego_speed0, p, dt)
+        self.road.vehicles.append(ego)
+        self.vehicle = ego
+        self.stream: list[StreamVehicle] = []
+        for x, v in world.oncoming_initial:
+            self._add_oncoming(x, v)
+        self._next_spawn = 0
+        self.time_s = 0.0
+        self.success = self.timed_out = False
+        self._terms = dict.fromkeys(self.TERMS, 0.0)
+        self.observation_type.reset()
+
+    def _add_oncoming(self, x: float, speed: float) -> None:
+        v = StreamVehicle(
+            self.road, self.onc_chain, self._onc_x0 - x, speed, self.params, self._dt
+        )
+        v.target_speed = speed
+        v.ahead = self.stream[-1] if self.stream else None
+        self.stream.append(v)
+        self.road.vehicles.append(v)
+
+    def _update_oncoming(self) -> None:
+        sched = self.world.oncoming_schedule
+        while self._next_spawn < len(sched) and sched[self._next_spawn][0] <= self.time_s + 1e-9:
+            self._add_oncoming(self.world.oncoming_entry_x, sched[self._next_spawn][1])
+            self._next_spawn += 1
+        gone = [v for v in self.stream if v.position[0] < self.world.oncoming_exit_x]
+        if gone:
+            for v in gone:
+                v.removed = True
+            self.stream = [v for v in self.stream if not v.removed]
+            self.road.vehicles = [v for v in self.road.vehicles if not getattr(v, "removed", False)]
+
+    def scene(self) -> SceneState:
+        """The highway-env scene as the renderer's :class:`~cogdata.scene.SceneState`."""
+        p = self.params
+        size = (p.vehicle_length_m, p.vehicle_width_m, p.vehicle_height_m)
+        vehicles = tuple(
+            VehicleState(
+                float(v.position[0]), float(v.position[1]), float(v.heading), float(v.speed),
+                *size, kind="other",
+            )
+            for v in self.stream
+        )  # fmt: skip
+        ego = self.vehicle
+        return SceneState(
+            float(ego.position[0]), float(ego.position[1]), float(ego.heading),
+            self.world.road, vehicles,
+        )  # fmt: skip
+
+    # stepping ---------------------------------------------------------------------------------
+
+    def _simulate(self, action=None) -> None:
+        n = self.cfg.simulation_frequency // int(FRAME_RATE)
+        if action is not None:
+            self.action_type.act(action)
+        for _ in range(n):
+            self.road.act()
+            self.road.step(self._dt)
+            self.steps += 1
+            self.time_s += self._dt
+            self._update_oncoming()
+            if self.vehicle.crashed:
+                break
+
+    @property
+    def route_completion(self) -> float:
+        """Fraction of the route (start to exit) driven, in [0, 1]."""
+        w = self.world
+        return float(np.clip((self.vehicle.s_m - w.ego_s0) / (w.exit_s - w.ego_s0), 0, 1))
+
+    def ttc(self) -> float:
+        """Time until the ego's box overlaps an oncoming vehicle's at constant velocities (s)."""
+        ego, p = self.vehicle, self.params
+        if not self.stream:
+            return self.cfg.ttc_max_s
+        return box_ttc_s(
+            ego.position, ego.heading, ego.velocity,
+            np.array([v.position for v in self.stream]),
+            np.array([v.heading for v in self.stream]),
+            np.array([v.velocity for v in self.stream]),
+            p.vehicle_length_m, p.vehicle_width_m, self.cfg.ttc_max_s,
+        )  # fmt: skip
+
+    def step(self, action):
+        obs, _, terminated, truncated, info = super().step(action)
+        return obs, float(sum(info["rewards"].values())), terminated, truncated, info
+
+    def _weighted(self) -> dict[str, float]:
+        out = weighted_terms(self._terms, self.cfg.reward)
+        out["exit"], out["timeout"] = self._terms["exit"], self._terms["timeout"]
+        return out
+
+    def _rewards(self, action) -> dict[str, float]:
+        return self._weighted()
+
+    def _reward(self, action) -> float:
+        obs = np.stack(self.observation_type.frames)
+        r_cog = 0.0
+        if self.r_cog is not None:
+            r_cog = float(np.asarray(self.r_cog(obs[None])).reshape(-1)[0])
+        crashed = bool(self.vehicle.crashed)
+        self.success = not crashed and self.vehicle.s_m >= self.world.exit_s
+        self.timed_out = (
+            not crashed and not self.success and self.time_s >= self.inter.timeout_s - 1e-9
+        )
+        self._terms = reward_terms(crashed, self.vehicle.speed, math.inf, r_cog, self.cfg.reward)
+        self._terms["exit"] = self.cfg.exit_reward if self.success else 0.0
+        self._terms["timeout"] = self.cfg.timeout_reward if self.timed_out else 0.0
+        return float(sum(self._weighted().values()))
+
+    def _is_terminated(self) -> bool:
+        return bool(self.vehicle.crashed or self.success or self.timed_out)
+
+    def _is_truncated(self) -> bool:
+        return False
+
+    def _info(self, obs, action=None) -> dict:
+        ego, w = self.vehicle, self.world
+        oncoming = np.array(
+            [(v.position[0], v.speed) for v in self.stream
+             if v.position[0] > w.conflict_x_range[0] - self.params.vehicle_length_m]
+        ).reshape(-1, 2)  # fmt: skip
+        return {
+            "speed": float(ego.speed),
+            "ttc": self.ttc(),
+            "crashed": bool(ego.crashed),
+            "success": bool(self.success),
+            "timeout": bool(self.timed_out),
+            "route_completion": self.route_completion,
+            "route_s_m": float(ego.s_m),
+            "conflict_s_m": w.conflict_s,
+            "conflict_x_m": w.conflict_x_range,
+            "oncoming": oncoming,
+            "reward_terms": dict(self._terms),
+            "rewards": self._weighted(),
+        }
+
+    def render(self):
+        return None
