@@ -1,26 +1,32 @@
-"""Benchmark: steps per second of ``cogreward/EmergencyBraking-v0`` with image observations.
+"""Benchmark: steps per second of the driving environments with image observations.
 
-Three timings in the same process, on the same seeds and the same scripted ACC actions:
+For each scenario (``cogreward/EmergencyBraking-v0``, ``cogreward/LeftTurn-v0``), in one
+process, on the same seeds and scripted drivers (ACC for braking, gap acceptance for the turn;
+resets included, as in training):
 
 * ``env``: the environment as an agent sees it (highway-env world + the semantic renderer +
-  reward terms), ``env.step`` in one process;
-* ``world only`` (baseline): highway-env's own stepping of the same scene (``road.act()`` /
-  ``road.step()`` at the simulation frequency, oncoming spawns, reward terms) with the renderer
-  replaced by a constant frame;
-* ``render only``: the renderer on the scenes of the episode, to show where the time goes.
+  reward terms), ``env.step``;
+* ``env, reference ground`` (baseline): the same with the renderer's reference ground path
+  (one grid look-up per pixel and lane, ``PolylineLane.near_coordinates``: the renderer before
+  the row path), so the ratio is measured under the same load;
+* ``world only``: highway-env's stepping of the same scenes with the renderer replaced by a
+  constant frame;
+* ``render only``: the renderer on 200 scenes of an episode (5 times), row path and reference
+  path.
+
+The timings are interleaved over ``--rounds`` rounds and the best round of each is printed
+(the machine is shared: the best round is the least disturbed one).
 
 Usage::
 
-    python bench/bench_rl_env.py [--steps 3000] [--map train]
+    python bench/bench_rl_env.py [--steps 2000] [--rounds 3] [--map train] [--env both]
 
-Prints steps/s of each and the ratio env / world only. Goal (issue 11): >= 1,500 steps/s for
-braking in one process.
+Goals (issue 11): >= 1,500 steps/s for braking and >= 500 for the left turn in one process.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import time
 
@@ -30,71 +36,88 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 import rl_demo.envs  # noqa: E402,F401
-from cogdata.scene import DriveParams, pedals_from_accel  # noqa: E402
+from rl_demo.envs.scripted import acc_action, gap_accepting_action  # noqa: E402
 
-_PARAMS = DriveParams()
-
-
-def acc_action(info: dict, p: DriveParams = _PARAMS) -> np.ndarray:
-    v, dv, gap = info["speed"], info["speed"] - info["lead_speed"], info["gap_m"]
-    s_star = 4.0 + max(0.0, v * 1.2 + v * dv / (2 * math.sqrt(6.0)))
-    throttle, brake = pedals_from_accel(
-        2.0 * (1 - (v / 12.0) ** 4 - (s_star / max(gap, 0.1)) ** 2), p
-    )
-    return np.array([throttle - brake], dtype=np.float32)
+SCENARIOS = {
+    "braking": ("cogreward/EmergencyBraking-v0", acc_action, 1500),
+    "leftturn": ("cogreward/LeftTurn-v0", gap_accepting_action, 500),
+}
 
 
-def run(env, n_steps: int, seed: int = 0) -> tuple[float, int]:
-    """Seconds for ``n_steps`` steps (resets included, as in training) and the episode count."""
+def run(env, policy, n_steps: int, seed: int = 0) -> float:
+    """Seconds for ``n_steps`` steps (resets included)."""
     _, info = env.reset(seed=seed)
     episodes = 1
     t0 = time.perf_counter()
     for _ in range(n_steps):
-        _, _, terminated, truncated, info = env.step(acc_action(info))
+        _, _, terminated, truncated, info = env.step(policy(info))
         if terminated or truncated:
             _, info = env.reset(seed=seed + episodes)
             episodes += 1
-    return time.perf_counter() - t0, episodes
+    return time.perf_counter() - t0
+
+
+def bench(name: str, map_name: str, n_steps: int, rounds: int) -> None:
+    env_id, policy, goal = SCENARIOS[name]
+    fast = gym.make(env_id, map=map_name)
+    ref = gym.make(env_id, map=map_name)
+    r = ref.unwrapped.renderer
+    r._classify_ground = r._classify_ground_reference
+    base = gym.make(env_id, map=map_name)
+    blank = np.zeros(base.unwrapped.renderer.camera.frame_shape, dtype=np.uint8)
+    base.unwrapped.renderer.render = lambda scene: blank  # no renderer: highway-env alone
+    u = fast.unwrapped
+    u.reset(seed=0)
+    scenes = []
+    _, info = fast.reset(seed=0)
+    for _ in range(200):
+        _, _, terminated, truncated, info = fast.step(policy(info))
+        scenes.append(u.scene())
+        if terminated or truncated:
+            _, info = fast.reset(seed=1)
+    renderer = u.renderer
+    timings: dict[str, list[float]] = {}
+    for env in (fast, ref, base):
+        run(env, policy, 50)  # warm-up
+    for _ in range(rounds):
+        for key, env in (("env", fast), ("env, reference ground", ref), ("world only", base)):
+            timings.setdefault(key, []).append(run(env, policy, n_steps) / n_steps)
+        for key, fn in (
+            ("render only", renderer.render),
+            ("render only, reference ground", None),
+        ):
+            if fn is None:
+                renderer._classify_ground = renderer._classify_ground_reference
+                fn = renderer.render
+            t0 = time.perf_counter()
+            for _ in range(5):
+                for s in scenes:
+                    fn(s)
+            timings.setdefault(key, []).append((time.perf_counter() - t0) / (5 * len(scenes)))
+            renderer.__dict__.pop("_classify_ground", None)
+    best = {k: min(v) for k, v in timings.items()}
+    print(f"{name} ({env_id}), map {map_name}, {n_steps} steps x {rounds} rounds, one process")
+    for key, t in best.items():
+        unit = "frames/s" if key.startswith("render") else "steps/s"
+        print(f"  {key:32s}: {1 / t:8.0f} {unit} ({t * 1e3:.2f} ms)")
+    print(f"  {'ratio env / reference':32s}: {best['env, reference ground'] / best['env']:8.2f}")
+    print(
+        f"  {'ratio render / reference':32s}: "
+        f"{best['render only, reference ground'] / best['render only']:8.2f}"
+    )
+    rate = 1 / best["env"]
+    print(f"  goal >= {goal} steps/s{'':17s}: {'met' if rate >= goal else 'not met'}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--steps", type=int, default=3000, help="env steps per timing")
+    ap.add_argument("--steps", type=int, default=2000, help="env steps per timing")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds (best is shown)")
     ap.add_argument("--map", default="train", help="map name (train or eval)")
+    ap.add_argument("--env", default="both", choices=["both", *SCENARIOS], help="scenario")
     args = ap.parse_args()
-
-    env = gym.make("cogreward/EmergencyBraking-v0", map=args.map)
-    run(env, 50)  # warm-up
-    t_env, n_ep = run(env, args.steps)
-
-    base = gym.make("cogreward/EmergencyBraking-v0", map=args.map)
-    blank = np.zeros(base.unwrapped.renderer.camera.frame_shape, dtype=np.uint8)
-    base.unwrapped.renderer.render = lambda scene: blank  # no renderer: highway-env alone
-    run(base, 50)
-    t_base, _ = run(base, args.steps)
-
-    u = env.unwrapped
-    env.reset(seed=0)
-    scenes = []
-    for _ in range(200):
-        env.step(np.array([0.2], dtype=np.float32))
-        scenes.append(u.scene())
-    t0 = time.perf_counter()
-    reps = max(1, args.steps // len(scenes))
-    for _ in range(reps):
-        for s in scenes:
-            u.renderer.render(s)
-    t_render = (time.perf_counter() - t0) / (reps * len(scenes))
-
-    print(f"map {args.map}, {args.steps} steps, {n_ep} episodes, one process")
-    print(f"env (world + renderer + rewards): {args.steps / t_env:8.0f} steps/s")
-    print(f"world only (baseline)           : {args.steps / t_base:8.0f} steps/s")
-    print(
-        f"render only                     : {1 / t_render:8.0f} frames/s "
-        f"({t_render * 1e3:.2f} ms/frame)"
-    )
-    print(f"ratio env / world only          : {t_base / t_env:8.2f}")
-    print(f"goal >= 1500 steps/s            : {'met' if args.steps / t_env >= 1500 else 'not met'}")
+    for name in SCENARIOS if args.env == "both" else [args.env]:
+        bench(name, args.map, args.steps, args.rounds)
 
 
 if __name__ == "__main__":

@@ -62,3 +62,35 @@ def cleaned_root(tmp_path_factory) -> Path:
     outcomes = preprocess_dataset(root, load_config(), n_jobs=2, report=False)
     assert all(o.status == "done" for o in outcomes), [o.error for o in outcomes]
     return root
+
+
+@pytest.fixture(scope="session")
+def reward_root(tmp_path_factory) -> Path:
+    """The reward model's dataset (``reward_export.REWARD_SIMULATION``)."""
+    from reward_export import REWARD_SIMULATION
+
+    from cogdata.simulate import SimulationConfig, simulate_dataset
+
+    root = tmp_path_factory.mktemp("reward") / "dataset"
+    simulate_dataset(root, SimulationConfig(**REWARD_SIMULATION), n_jobs=2)
+    return root
+
+
+@pytest.fixture(scope="session")
+def export_dir(reward_root, tmp_path_factory) -> Path:
+    """The labelled export of :func:`reward_root` (truth labels)."""
+    from reward_export import make_export
+
+    return make_export(reward_root, tmp_path_factory.mktemp("reward-export") / "export")
+
+
+@pytest.fixture(scope="session")
+def trained(export_dir, tmp_path_factory) -> Path:
+    """``cogreward train-reward`` of the light model with the shuffled-label control: the
+    small trained reward model of the tests (reward model, RL specification)."""
+    from cogreward.cli import main
+
+    out = tmp_path_factory.mktemp("reward-model") / "light"
+    rc = main(["train-reward", str(export_dir), "--out", str(out), "--shuffled-control", "-q"])
+    assert rc == 0
+    return out

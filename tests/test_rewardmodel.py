@@ -1,8 +1,8 @@
 """The cognitive reward model: truth on simulated data, checkpoints, ONNX, input checks, CLI.
 
-One small simulated dataset per module (5 subjects, the four braking sessions, 75 s each),
+One small simulated dataset per test session (5 subjects, the four braking sessions, 75 s each),
 labelled with the simulator's ERP classes (:mod:`reward_export`), trained once through the
-command line; the tests read what that run wrote.
+command line (fixtures in ``conftest.py``); the tests read what that run wrote.
 """
 
 from __future__ import annotations
@@ -25,32 +25,8 @@ from rewardmodel import CheckpointError, CognitiveReward, checkpoint, load_model
 from rewardmodel.models import MODEL_NAMES, build_model
 from rewardmodel.speed import random_stacks
 
-#: Simulation of the module, with the simulator's P3 defaults: whether a trial induces a P3
-#: follows what the frames show (criticality: the gap and its closing), see docs/simulator.md.
-SIMULATION = dict(n_subjects=5, seed=11, duration_s=75.0, sessions="braking")
-
-
-@pytest.fixture(scope="module")
-def reward_root(tmp_path_factory) -> Path:
-    from cogdata.simulate import SimulationConfig, simulate_dataset
-
-    root = tmp_path_factory.mktemp("reward") / "dataset"
-    simulate_dataset(root, SimulationConfig(**SIMULATION), n_jobs=2)
-    return root
-
-
-@pytest.fixture(scope="module")
-def export_dir(reward_root, tmp_path_factory) -> Path:
-    return make_export(reward_root, tmp_path_factory.mktemp("reward-export") / "export")
-
-
-@pytest.fixture(scope="module")
-def trained(export_dir, tmp_path_factory) -> Path:
-    """``cogreward train-reward`` of the light model with the shuffled-label control."""
-    out = tmp_path_factory.mktemp("reward-model") / "light"
-    rc = main(["train-reward", str(export_dir), "--out", str(out), "--shuffled-control", "-q"])
-    assert rc == 0
-    return out
+# The dataset, its export and the trained light model are session fixtures of conftest.py
+# (reward_root, export_dir, trained), shared with tests/test_rl_spec.py.
 
 
 def _cv(trained: Path) -> pd.DataFrame:

@@ -14,6 +14,7 @@ pytest.importorskip("highway_env")
 import rl_demo.envs  # noqa: E402,F401  (registers the environments)
 from cogdata.layout import SEMANTIC_CLASSES  # noqa: E402
 from cogdata.scene import DriveParams, pedals_from_accel  # noqa: E402
+from rl_demo.envs.scripted import gap_accepting_action  # noqa: E402
 from rl_demo.reward import RewardConfig, r_gap, reward_terms, ttc_target_s  # noqa: E402
 
 ENV_ID = "cogreward/EmergencyBraking-v0"
@@ -199,41 +200,6 @@ def test_lead_follows_the_scenario_specification():
 # -- the left turn ---------------------------------------------------------------------------
 
 
-def _reach_time_s(d: float, v: float, a: float = 2.0, v_max: float = 7.0) -> float:
-    """Time to cover ``d`` m from speed ``v`` accelerating at ``a`` up to ``v_max``."""
-    if d <= 0:
-        return 0.0
-    t1 = max(v_max - v, 0.0) / a
-    d1 = v * t1 + 0.5 * a * t1 * t1
-    if d <= d1:
-        return (-v + math.sqrt(v * v + 2 * a * d)) / a
-    return t1 + (d - d1) / v_max
-
-
-def _gap_accepting(info: dict, margin_s: float = 1.0, p: DriveParams = _PARAMS) -> np.ndarray:
-    """A scripted driver: go when every oncoming vehicle clears the conflict zone with a margin
-    before the ego enters it or arrives after the ego has left it; else stop before the zone."""
-    s, v = info["route_s_m"], info["speed"]
-    s_in, s_out = info["conflict_s_m"]
-    x_lo, x_hi = info["conflict_x_m"]
-    go = np.array([1.0 if v < 7.0 else 0.0], dtype=np.float32)
-    if s >= s_in - 0.5:
-        return go  # committed
-    t_in, t_out = _reach_time_s(s_in - s, v), _reach_time_s(s_out - s, v)
-    half = p.vehicle_length_m / 2
-    if all(
-        (x - half - x_hi) / vo > t_out + margin_s or (x + half - x_lo) / vo < t_in - margin_s
-        for x, vo in info["oncoming"]
-    ):
-        return go
-    stop = s_in - 1.0 - s
-    if stop <= 0.3:
-        return np.array([-1.0], dtype=np.float32)
-    accel = float(np.clip(2.0 * (min(5.0, math.sqrt(3.0 * stop)) - v), -8.0, 2.0))
-    throttle, brake = pedals_from_accel(accel, p)
-    return np.array([throttle - brake], dtype=np.float32)
-
-
 def _episode(env, policy, seed: int) -> tuple[dict, float, set]:
     obs, info = env.reset(seed=seed)
     done, total, classes = False, 0.0, set()
@@ -262,13 +228,15 @@ def test_left_turn_gap_acceptance_succeeds_full_throttle_collides():
     """On the evaluation map a gap-accepting driver succeeds in most episodes (solvable);
     constant full throttle collides in many (the oncoming vehicles never yield)."""
     env = gym.make(TURN_ID, map="eval")
-    accept = [_episode(env, _gap_accepting, seed) for seed in range(10)]
+    accept = [_episode(env, gap_accepting_action, seed) for seed in range(10)]
     assert np.mean([i["success"] for i, _, _ in accept]) >= 0.8
     assert not any(i["crashed"] for i, _, _ in accept)
-    for info, total, classes in accept:
+    for info, _total, classes in accept:
         if info["success"]:
             assert info["rewards"]["exit"] == 100.0 and info["route_completion"] == 1.0
-            assert SEMANTIC_CLASSES["road"] in classes and SEMANTIC_CLASSES["lane_marking"] in classes
+            assert (
+                SEMANTIC_CLASSES["road"] in classes and SEMANTIC_CLASSES["lane_marking"] in classes
+            )
     full = [_episode(env, lambda i: np.array([1.0], dtype=np.float32), s)[0] for s in range(10)]
     assert 0.3 <= np.mean([i["crashed"] for i in full]) < 1.0
     assert all(i["rewards"]["collide"] == -100.0 and not i["success"] for i in full if i["crashed"])

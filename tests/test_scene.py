@@ -168,9 +168,18 @@ def test_row_path_classifies_the_ground_as_the_reference(renderer, braking_drive
     # Poses off the route: any heading (also exactly 0 and along the image rows), off the road.
     rng = np.random.default_rng(5)
     arc = PolylineLane.arc((0.0, 0.0), 15.0, -np.pi / 2, np.pi, width=3.0)
-    mixed = Road([StraightLane((-50.0, 0.0), (300.0, 0.0)), PolylineLane(
-        np.column_stack([np.linspace(-50, 300, 80), 3.5 + 2 * np.sin(np.linspace(0, 9, 80))])
-    ), arc], line_types=[("dashed", "solid"), ("solid", "none"), ("dashed", "dashed")])
+    mixed = Road(
+        [
+            StraightLane((-50.0, 0.0), (300.0, 0.0)),
+            PolylineLane(
+                np.column_stack(
+                    [np.linspace(-50, 300, 80), 3.5 + 2 * np.sin(np.linspace(0, 9, 80))]
+                )
+            ),
+            arc,
+        ],
+        line_types=[("dashed", "solid"), ("solid", "none"), ("dashed", "dashed")],
+    )
     for road in (turn_drive.road, mixed):
         for heading in (0.0, np.pi / 2, *rng.uniform(-np.pi, np.pi, 12)):
             x, y = rng.uniform(-20, 60), rng.uniform(-20, 20)

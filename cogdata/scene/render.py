@@ -177,7 +177,9 @@ class SemanticRenderer:
         n = np.diff(np.r_[starts, len(rows)])
         r = rows[starts]
         col0 = cols[starts]
-        if not np.array_equal(cols, np.concatenate([np.arange(c, c + k) for c, k in zip(col0, n)])):
+        if not np.array_equal(
+            cols, np.concatenate([np.arange(c, c + k) for c, k in zip(col0, n, strict=True)])
+        ):
             return None
         a_all, b_all = self._ground_ab[:, 0], self._ground_ab[:, 1]
         a = a_all[starts]

@@ -709,7 +709,9 @@ class LeftTurnIntersection:
         s = np.arange(0.0, self.exit_s, 0.1)
         y = self.path.position(s)[:, 1]
         h = self.path.heading_at(s)
-        extent = (p.vehicle_length_m * np.abs(np.sin(h)) + p.vehicle_width_m * np.abs(np.cos(h))) / 2
+        extent = (
+            p.vehicle_length_m * np.abs(np.sin(h)) + p.vehicle_width_m * np.abs(np.cos(h))
+        ) / 2
         inside = np.abs(y - w) <= p.vehicle_width_m / 2 + extent  # the oncoming bodies
         #: Arc lengths (m) along :attr:`path` where the ego enters and leaves the conflict zone.
         self.conflict_s = (float(s[inside][0]), float(s[inside][-1]))

@@ -274,8 +274,8 @@ class EmergencyBrakingEnv(AbstractEnv):
     render_mode : None
         highway-env's own pygame rendering is not offered; observations are the frames.
 
-    ``info`` holds ``ttc`` (``clip(gap / (v_ego - v_lead), 0, 5)``), ``gap_m``, ``speed``,
-    ``lead_speed``, ``crashed``, ``route_completion``, ``reward_terms`` (unweighted) and
+    ``info`` holds ``ttc`` (``clip(gap / (v_ego - v_lead), 0, 5)``), ``time_s``, ``gap_m``,
+    ``speed``, ``lead_speed``, ``crashed``, ``route_completion``, ``reward_terms`` (unweighted) and
     ``rewards`` (weighted: they sum to the reward).
     """
 
@@ -317,8 +317,10 @@ class EmergencyBrakingEnv(AbstractEnv):
     def _reset(self) -> None:
         cfg, p = self.cfg, self.params
         rng = np.random.default_rng(int(self.np_random.integers(2**63)))
+        #: The time gap the scenario starts the ego at (s): a car follower's initial one.
+        self.initial_time_gap_s = float(rng.uniform(*p.time_gap_range_s))
         world = EmergencyBrakingWorld(
-            p, rng, cfg.max_duration_s + 1.0, time_gap_s=float(rng.uniform(*p.time_gap_range_s))
+            p, rng, cfg.max_duration_s + 1.0, time_gap_s=self.initial_time_gap_s
         )
         self.world = world
         dt = 1.0 / cfg.simulation_frequency
@@ -437,6 +439,7 @@ class EmergencyBrakingEnv(AbstractEnv):
     def _info(self, obs, action=None) -> dict:
         ego, lead = self.vehicle, self.lead
         return {
+            "time_s": float(self.time_s),
             "speed": float(ego.speed),
             "lead_speed": float(lead.speed),
             "gap_m": float(self.gap_m),

@@ -143,10 +143,11 @@ class LeftTurnEnv(AbstractEnv):
         highway-env's own pygame rendering is not offered; observations are the frames.
 
     ``info`` holds ``ttc`` (:func:`~rl_demo.reward.box_ttc_s`: time until the ego's box would
-    overlap an oncoming vehicle's at constant velocities, 0.05 s steps, clipped to [0, 5] s), ``speed``, ``crashed``, ``success`` (exit reached),
-    ``timeout``, ``route_completion``, ``route_s_m`` (along the route), ``conflict_s_m``
-    (where the route enters and leaves the oncoming lane), ``conflict_x_m`` (the x range of the
-    route there), ``oncoming`` (per oncoming vehicle not yet past it: x (m) and speed (m/s)),
+    overlap an oncoming vehicle's at constant velocities, 0.05 s steps, clipped to [0, 5] s),
+    ``time_s``, ``speed``, ``crashed``, ``success`` (exit reached), ``timeout``,
+    ``route_completion``, ``route_s_m`` (along the route), ``conflict_s_m`` (where the route
+    enters and leaves the oncoming lane), ``conflict_x_m`` (the x range of the route there),
+    ``oncoming`` (per oncoming vehicle not yet past it: x (m) and speed (m/s)),
     ``reward_terms`` (unweighted) and ``rewards`` (weighted: they sum to the reward).
     """
 
@@ -211,9 +212,7 @@ class LeftTurnEnv(AbstractEnv):
         self.observation_type.reset()
 
     def _add_oncoming(self, x: float, speed: float) -> None:
-        v = StreamVehicle(
-            self.road, self.onc_chain, self._onc_x0 - x, speed, self.params, self._dt
-        )
+        v = StreamVehicle(self.road, self.onc_chain, self._onc_x0 - x, speed, self.params, self._dt)
         v.target_speed = speed
         v.ahead = self.stream[-1] if self.stream else None
         self.stream.append(v)
@@ -322,6 +321,7 @@ class LeftTurnEnv(AbstractEnv):
              if v.position[0] > w.conflict_x_range[0] - self.params.vehicle_length_m]
         ).reshape(-1, 2)  # fmt: skip
         return {
+            "time_s": float(self.time_s),
             "speed": float(ego.speed),
             "ttc": self.ttc(),
             "crashed": bool(ego.crashed),
