@@ -11,6 +11,7 @@ the floor (-10) instead; see ``docs/rl-benchmark.md``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -167,8 +168,22 @@ def reward_terms(
         "cog": float(r_cog),
         "collide": float(config.r_collide) if collided else 0.0,
         "idle": float(config.r_idle) if ego_speed_mps < config.idle_speed_mps else 0.0,
-        "gap": float(r_gap(gap_m, ego_speed_mps, config)) if np.isfinite(gap_m) else 0.0,
+        "gap": _r_gap_scalar(float(gap_m), float(ego_speed_mps), config)
+        if math.isfinite(gap_m)
+        else 0.0,
     }
+
+
+def _r_gap_scalar(gap_m: float, v: float, config: RewardConfig) -> float:
+    """:func:`r_gap` of one step in plain floats (the same cases; ~20x faster than numpy)."""
+    gap = gap_m - config.standstill_gap_m
+    t = gap / v if v > 0 else (math.inf if gap > 0 else -math.inf)
+    floor = config.gap_floor
+    if t < 1:
+        return max(-1.0 / t, floor) if t > 0 else floor
+    if t < 2:
+        return t
+    return max(-t, floor)
 
 
 def weighted_terms(

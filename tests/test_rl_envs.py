@@ -136,6 +136,17 @@ def test_r_gap_known_values():
     assert terms == {"cog": 0.0, "collide": -100.0, "idle": -1.0, "gap": pytest.approx(-10.0)}
 
 
+def test_reward_terms_gap_equals_vectorised_r_gap():
+    cfg = RewardConfig()
+    rng = np.random.default_rng(0)
+    gaps = np.r_[rng.uniform(-5, 80, 2000), 4.0, 14.0, 24.0, 0.0]
+    speeds = np.r_[rng.uniform(0, 15, 2000), 0.0, 10.0, 10.0, 0.0]
+    speeds[::7] = 0.0
+    vec = r_gap(gaps, speeds, cfg)
+    scalar = [reward_terms(False, v, g, 0.0, cfg)["gap"] for g, v in zip(gaps, speeds, strict=True)]
+    np.testing.assert_array_equal(scalar, vec)
+
+
 def test_ttc_target_formula():
     assert ttc_target_s(10.0, 8.0, 4.0) == pytest.approx(2.5)
     assert ttc_target_s(30.0, 8.0, 4.0) == pytest.approx(5.0)  # clipped

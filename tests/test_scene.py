@@ -180,7 +180,10 @@ def test_row_path_classifies_the_ground_as_the_reference(renderer, braking_drive
         ],
         line_types=[("dashed", "solid"), ("solid", "none"), ("dashed", "dashed")],
     )
-    for road in (turn_drive.road, mixed):
+    from cogdata.scene import IntersectionParams, LeftTurnIntersection
+
+    crossing = LeftTurnIntersection(DriveParams(), IntersectionParams(), rng).road
+    for road in (turn_drive.road, mixed, crossing):
         for heading in (0.0, np.pi / 2, *rng.uniform(-np.pi, np.pi, 12)):
             x, y = rng.uniform(-20, 60), rng.uniform(-20, 20)
             scenes.append(SceneState(float(x), float(y), float(heading), road))
