@@ -142,6 +142,9 @@ class LaneFollowingVehicle(ControlledVehicle):
     It finds its lane by walking the chain (not by searching the whole network).
     """
 
+    #: Whether highway-env checks this vehicle's collisions (a pair is checked if either does).
+    checks_collisions = True
+
     def __init__(
         self,
         road: HwRoad,
@@ -168,6 +171,7 @@ class LaneFollowingVehicle(ControlledVehicle):
         self.diagonal = math.hypot(self.LENGTH, self.WIDTH)
         self.chain, self.piece, self.dt = chain, i, dt
         self.params = params
+        self.check_collisions = self.checks_collisions
         self.on_state_update()
 
     @property
@@ -221,7 +225,13 @@ class LeadVehicle(LaneFollowingVehicle):
 
 
 class OncomingVehicle(LaneFollowingVehicle):
-    """Oncoming traffic at constant speed on the other lane."""
+    """Oncoming traffic at constant speed on the other lane.
+
+    Only the ego checks collisions (oncoming vehicles cannot touch the lead or each other),
+    which saves highway-env's pairwise checks between them.
+    """
+
+    checks_collisions = False
 
 
 class LongitudinalAction(ActionType):

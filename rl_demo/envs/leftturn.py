@@ -114,6 +114,9 @@ class StreamVehicle(LaneFollowingVehicle):
 
     ahead: StreamVehicle | None = None
     removed = False
+    #: Only the ego checks collisions: the stream keeps its spacing (saves highway-env's
+    #: pairwise checks between oncoming vehicles, which cannot touch).
+    checks_collisions = False
 
     def longitudinal_accel(self) -> float:
         p = self.params
@@ -270,15 +273,22 @@ class LeftTurnEnv(AbstractEnv):
 
     def ttc(self) -> float:
         """Time until the ego's box overlaps an oncoming vehicle's at constant velocities (s)."""
-        ego, p = self.vehicle, self.params
-        if not self.stream:
-            return self.cfg.ttc_max_s
+        ego, p, horizon = self.vehicle, self.params, self.cfg.ttc_max_s
+        # Vehicles that cannot come within reach in the horizon are left out.
+        reach = math.hypot(p.vehicle_length_m, p.vehicle_width_m)
+        near = [
+            v for v in self.stream
+            if math.dist(v.position, ego.position)
+            <= reach + horizon * math.dist(v.velocity, ego.velocity)
+        ]  # fmt: skip
+        if not near:
+            return horizon
         return box_ttc_s(
             ego.position, ego.heading, ego.velocity,
-            np.array([v.position for v in self.stream]),
-            np.array([v.heading for v in self.stream]),
-            np.array([v.velocity for v in self.stream]),
-            p.vehicle_length_m, p.vehicle_width_m, self.cfg.ttc_max_s,
+            np.array([v.position for v in near]),
+            np.array([v.heading for v in near]),
+            np.array([v.velocity for v in near]),
+            p.vehicle_length_m, p.vehicle_width_m, horizon,
         )  # fmt: skip
 
     def step(self, action):
