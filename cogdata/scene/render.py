@@ -310,14 +310,17 @@ class SemanticRenderer:
         i, j = _EDGES[:, 0], _EDGES[:, 1]
         zi, zj = zc[:, i], zc[:, j]
         crosses = (zi - near) * (zj - near) < 0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            frac = np.where(crosses, (near - zi) / (zj - zi), 0.0)
-        ex = xc[:, i] + frac * (xc[:, j] - xc[:, i])
-        ey = yc[:, i] + frac * (yc[:, j] - yc[:, i])
-        px = np.concatenate([xc, ex], axis=1)
-        py = np.concatenate([yc, ey], axis=1)
-        pz = np.concatenate([zc, np.full_like(ex, near)], axis=1)
-        valid = np.concatenate([zc >= near, crosses], axis=1)
+        if crosses.any():
+            with np.errstate(divide="ignore", invalid="ignore"):
+                frac = np.where(crosses, (near - zi) / (zj - zi), 0.0)
+            ex = xc[:, i] + frac * (xc[:, j] - xc[:, i])
+            ey = yc[:, i] + frac * (yc[:, j] - yc[:, i])
+            px = np.concatenate([xc, ex], axis=1)
+            py = np.concatenate([yc, ey], axis=1)
+            pz = np.concatenate([zc, np.full_like(ex, near)], axis=1)
+            valid = np.concatenate([zc >= near, crosses], axis=1)
+        else:  # no edge crosses the near plane: the corners alone
+            px, py, pz, valid = xc, yc, zc, zc >= near
         u, v = self._to_pixels(px, py, np.where(valid, pz, 1.0))
         big = np.inf
         u0 = np.where(valid, u, big).min(axis=1)
@@ -325,9 +328,8 @@ class SemanticRenderer:
         v0 = np.where(valid, v, big).min(axis=1)
         v1 = np.where(valid, v, -big).max(axis=1)
         h, w = self.camera.frame_shape
-        box = np.column_stack(
-            [np.clip(u0, 0, w), np.clip(v0, 0, h), np.clip(u1, 0, w), np.clip(v1, 0, h)]
-        )
+        # Clipped to the frame (as np.clip, NaN kept).
+        box = np.minimum(np.maximum(np.column_stack([u0, v0, u1, v1]), 0.0), (w, h, w, h))
         empty = ~valid.any(axis=1) | (box[:, 0] >= box[:, 2]) | (box[:, 1] >= box[:, 3])
         box[empty] = np.nan
         return box
