@@ -14,8 +14,9 @@ resets included, as in training):
 * ``render only``: the renderer on 200 scenes of an episode (5 times), row path and reference
   path.
 
-The timings are interleaved over ``--rounds`` rounds and the best round of each is printed
-(the machine is shared: the best round is the least disturbed one).
+The timings are interleaved over ``--rounds`` rounds and the best round of each is printed,
+per second of wall clock and per second of this process's CPU time (on a shared machine the
+CPU time is what one free core would take; the wall clock is what it took here).
 
 Usage::
 
@@ -44,17 +45,27 @@ SCENARIOS = {
 }
 
 
-def run(env, policy, n_steps: int, seed: int = 0) -> float:
-    """Seconds for ``n_steps`` steps (resets included)."""
+def _clock() -> tuple[float, float]:
+    return time.perf_counter(), time.process_time()
+
+
+def _since(t0: tuple[float, float], n: int) -> tuple[float, float]:
+    """Wall and CPU seconds per item since ``t0``."""
+    wall, cpu = _clock()
+    return (wall - t0[0]) / n, (cpu - t0[1]) / n
+
+
+def run(env, policy, n_steps: int, seed: int = 0) -> tuple[float, float]:
+    """Wall and CPU seconds per step over ``n_steps`` steps (resets included)."""
     _, info = env.reset(seed=seed)
     episodes = 1
-    t0 = time.perf_counter()
+    t0 = _clock()
     for _ in range(n_steps):
         _, _, terminated, truncated, info = env.step(policy(info))
         if terminated or truncated:
             _, info = env.reset(seed=seed + episodes)
             episodes += 1
-    return time.perf_counter() - t0
+    return _since(t0, n_steps)
 
 
 def bench(name: str, map_name: str, n_steps: int, rounds: int) -> None:
@@ -76,12 +87,12 @@ def bench(name: str, map_name: str, n_steps: int, rounds: int) -> None:
         if terminated or truncated:
             _, info = fast.reset(seed=1)
     renderer = u.renderer
-    timings: dict[str, list[float]] = {}
+    timings: dict[str, list[tuple[float, float]]] = {}
     for env in (fast, ref, base):
         run(env, policy, 50)  # warm-up
     for _ in range(rounds):
         for key, env in (("env", fast), ("env, reference ground", ref), ("world only", base)):
-            timings.setdefault(key, []).append(run(env, policy, n_steps) / n_steps)
+            timings.setdefault(key, []).append(run(env, policy, n_steps))
         for key, fn in (
             ("render only", renderer.render),
             ("render only, reference ground", None),
@@ -89,24 +100,30 @@ def bench(name: str, map_name: str, n_steps: int, rounds: int) -> None:
             if fn is None:
                 renderer._classify_ground = renderer._classify_ground_reference
                 fn = renderer.render
-            t0 = time.perf_counter()
+            t0 = _clock()
             for _ in range(5):
                 for s in scenes:
                     fn(s)
-            timings.setdefault(key, []).append((time.perf_counter() - t0) / (5 * len(scenes)))
+            timings.setdefault(key, []).append(_since(t0, 5 * len(scenes)))
             renderer.__dict__.pop("_classify_ground", None)
-    best = {k: min(v) for k, v in timings.items()}
+    best = {k: min(w for w, _ in v) for k, v in timings.items()}
+    cpu = {k: min(c for _, c in v) for k, v in timings.items()}
     print(f"{name} ({env_id}), map {map_name}, {n_steps} steps x {rounds} rounds, one process")
+    print(f"  {'':32s}  {'wall':>8s}  {'CPU':>8s}  (per second: wall clock, process CPU time)")
     for key, t in best.items():
         unit = "frames/s" if key.startswith("render") else "steps/s"
-        print(f"  {key:32s}: {1 / t:8.0f} {unit} ({t * 1e3:.2f} ms)")
-    print(f"  {'ratio env / reference':32s}: {best['env, reference ground'] / best['env']:8.2f}")
+        print(f"  {key:32s}: {1 / t:8.0f}  {1 / cpu[key]:8.0f} {unit} ({t * 1e3:.2f} ms wall)")
+    for what, a, b in (
+        ("env", "env, reference ground", "env"),
+        ("render", "render only, reference ground", "render only"),
+    ):
+        label = f"ratio {what} / reference"
+        print(f"  {label:32s}: {best[a] / best[b]:8.2f}  {cpu[a] / cpu[b]:8.2f}")
+    rate, rate_cpu = 1 / best["env"], 1 / cpu["env"]
     print(
-        f"  {'ratio render / reference':32s}: "
-        f"{best['render only, reference ground'] / best['render only']:8.2f}"
+        f"  goal >= {goal} steps/s: {'met' if rate >= goal else 'not met'} on the wall clock, "
+        f"{'met' if rate_cpu >= goal else 'not met'} per CPU second"
     )
-    rate = 1 / best["env"]
-    print(f"  goal >= {goal} steps/s{'':17s}: {'met' if rate >= goal else 'not met'}")
 
 
 def main() -> None:

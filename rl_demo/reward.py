@@ -99,6 +99,16 @@ def ttc_target_s(
     return np.clip(ttc, 0.0, ttc_max_s)
 
 
+def ttc_s(gap_m: float, ego_speed_mps: float, front_speed_mps: float, ttc_max_s: float = 5.0):
+    """:func:`ttc_target_s` of one step in plain floats (the same cases)."""
+    if gap_m <= 0:
+        return 0.0
+    closing = ego_speed_mps - front_speed_mps
+    if not closing > 0:
+        return float(ttc_max_s)
+    return float(min(max(gap_m / closing, 0.0), ttc_max_s))
+
+
 def box_ttc_s(
     ego_xy: np.ndarray,
     ego_heading: float,

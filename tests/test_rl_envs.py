@@ -147,6 +147,16 @@ def test_reward_terms_gap_equals_vectorised_r_gap():
     np.testing.assert_array_equal(scalar, vec)
 
 
+def test_scalar_ttc_equals_vectorised():
+    from rl_demo.reward import ttc_s
+
+    rng = np.random.default_rng(1)
+    gap, v, w = rng.uniform(-3, 60, 3000), rng.uniform(0, 14, 3000), rng.uniform(0, 9, 3000)
+    v[::5] = w[::5]  # not closing
+    scalar = [ttc_s(*x) for x in zip(gap, v, w, strict=True)]
+    np.testing.assert_array_equal(scalar, ttc_target_s(gap, v, w))
+
+
 def test_ttc_target_formula():
     assert ttc_target_s(10.0, 8.0, 4.0) == pytest.approx(2.5)
     assert ttc_target_s(30.0, 8.0, 4.0) == pytest.approx(5.0)  # clipped

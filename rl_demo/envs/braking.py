@@ -43,7 +43,7 @@ from cogdata.scene import (
     accel_from_pedals,
 )
 
-from ..reward import RewardConfig, reward_terms, ttc_target_s, weighted_terms
+from ..reward import RewardConfig, reward_terms, ttc_s, weighted_terms
 
 #: Maps of emergency braking: overrides of :class:`~cogdata.scene.DriveParams`. ``train`` is the
 #: dataset's road; ``eval`` has bends twice as sharp, a shorter wavelength and narrower lanes.
@@ -431,9 +431,9 @@ class EmergencyBrakingEnv(AbstractEnv):
         return weighted_terms(self._terms, self.cfg.reward)
 
     def _reward(self, action) -> float:
-        obs = np.stack(self.observation_type.frames)
         r_cog = 0.0
         if self.r_cog is not None:
+            obs = np.stack(self.observation_type.frames)
             r_cog = float(np.asarray(self.r_cog(obs[None])).reshape(-1)[0])
         self._terms = reward_terms(
             self.vehicle.crashed, self.vehicle.speed, self.gap_m, r_cog, self.cfg.reward
@@ -453,7 +453,7 @@ class EmergencyBrakingEnv(AbstractEnv):
             "speed": float(ego.speed),
             "lead_speed": float(lead.speed),
             "gap_m": float(self.gap_m),
-            "ttc": float(ttc_target_s(self.gap_m, ego.speed, lead.speed, self.cfg.ttc_max_s)),
+            "ttc": ttc_s(self.gap_m, ego.speed, lead.speed, self.cfg.ttc_max_s),
             "crashed": bool(ego.crashed),
             "route_completion": self.route_completion,
             "lead_braking": bool(self.world.lead_brake_lights),

@@ -304,9 +304,9 @@ class LeftTurnEnv(AbstractEnv):
         return self._weighted()
 
     def _reward(self, action) -> float:
-        obs = np.stack(self.observation_type.frames)
         r_cog = 0.0
         if self.r_cog is not None:
+            obs = np.stack(self.observation_type.frames)
             r_cog = float(np.asarray(self.r_cog(obs[None])).reshape(-1)[0])
         crashed = bool(self.vehicle.crashed)
         self.success = not crashed and self.vehicle.s_m >= self.world.exit_s
