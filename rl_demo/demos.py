@@ -1,0 +1,398 @@
+"""Human demonstrations: transitions of the RL environments from a dataset's active sessions.
+
+The participant of an ``active`` session drove the pedals; the dataset holds what they saw (the
+semantic scene frames, 10 Hz) and what they did (the vehicle stream, 100 Hz). Each pair of
+consecutive frames ``k -> k + 1`` becomes one transition in the environments' layout:
+
+* ``obs``: the last three frames ending with frame ``k`` (uint8 ``(3, H, W)``), stacked as
+  :class:`~rl_demo.envs.braking.SemanticFramesObservation` stacks them (at the start of a
+  session the first frame is repeated, as the env repeats it at reset); ``next_obs`` likewise
+  for frame ``k + 1``;
+* ``action``: the pedal command ``a in [-1, 1]`` of
+  :class:`~rl_demo.envs.braking.LongitudinalAction` (throttle for ``a > 0``, brake ``-a``)
+  that gives, through the environment's pedal model
+  (:func:`~cogdata.scene.accel_from_pedals` with one pedal at a time), the acceleration the
+  participant's pedals gave on average over the frame interval. When only one pedal is pressed
+  and it is held over the interval this is ``throttle - brake``; when both are pressed, or the
+  pedals move within the interval, ``throttle - brake`` would not reproduce the motion (the
+  pedal model is piecewise linear with a coasting offset), so the mean acceleration is mapped
+  back through the pedal model instead (:func:`action_from_accel`). ``action_from="speed"``
+  uses the vehicle stream's speed change instead of the pedals (for a recording whose car's
+  pedal model is unknown);
+* ``reward``: :mod:`rl_demo.reward`'s terms at frame ``k + 1`` (the env rewards the state
+  after the step), with ``r_cog`` from a callable when one is given;
+* ``done``: a collision (gap <= 0) at frame ``k + 1``; the session's transitions end there.
+  The last transition of a session is ``truncated`` (time limit), not done.
+
+Frames are stored once per session and indexed (a stack shares frames with its neighbours).
+
+Examples
+--------
+>>> demos = load_demonstrations("path/to/dataset")                        # doctest: +SKIP
+>>> len(demos), demos.observations(slice(0, 4)).shape                     # doctest: +SKIP
+(1196, (4, 3, 45, 80))
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cogdata.dataset import Dataset, Recording
+from cogdata.errors import DatasetError
+from cogdata.layout import FRAME_RATE, FRAME_SHAPE
+from cogdata.scene import DriveParams, accel_from_pedals
+
+from .reward import TERMS, CognitiveRewardFn, RewardConfig, reward_terms, weighted_terms
+
+#: Vehicle-stream columns a demonstration needs (``gap`` is optional: no gap term without it).
+VEHICLE_COLUMNS = ("timestamp", "throttle", "brake", "ego_speed")
+ACTION_SOURCES = ("pedals", "speed")
+#: The scenario's pedal model and the reward weights used when none is given.
+DEFAULT_PARAMS = DriveParams()
+DEFAULT_REWARD = RewardConfig()
+
+
+def pedal_accel(throttle, brake, params: DriveParams = DEFAULT_PARAMS) -> np.ndarray:
+    """Acceleration (m/s^2) of pedal positions, array-wise (``accel_from_pedals``)."""
+    t = np.clip(np.asarray(throttle, dtype=float), 0.0, 1.0)
+    b = np.clip(np.asarray(brake, dtype=float), 0.0, 1.0)
+    return np.asarray(accel_from_pedals(t, b, params), dtype=float)
+
+
+def accel_from_action(action, params: DriveParams = DEFAULT_PARAMS) -> np.ndarray:
+    """The environment's pedal model: ``a > 0`` is throttle ``a``, ``a < 0`` brake ``-a``."""
+    a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+    return pedal_accel(np.maximum(a, 0.0), np.maximum(-a, 0.0), params)
+
+
+def action_from_accel(accel, params: DriveParams = DEFAULT_PARAMS) -> np.ndarray:
+    """Inverse of :func:`accel_from_action`: the command in [-1, 1] giving ``accel`` (m/s^2).
+
+    Accelerations beyond full throttle or full brake give +1 / -1.
+    """
+    p = params
+    a = np.asarray(accel, dtype=float)
+    throttle = (a + p.coast_decel_mps2) / (p.throttle_accel_mps2 + p.coast_decel_mps2)
+    brake = (-a - p.coast_decel_mps2) / p.brake_decel_full_mps2
+    return np.clip(np.where(a >= -p.coast_decel_mps2, throttle, -brake), -1.0, 1.0)
+
+
+@dataclass
+class Demonstrations:
+    """Transitions of human driving, in the RL environments' layout.
+
+    Attributes
+    ----------
+    frames : numpy.ndarray of uint8, shape (M, H, W)
+        Every frame used, sessions one after the other.
+    obs_index, next_index : numpy.ndarray of int, shape (N, K)
+        Rows of ``frames`` making each transition's observation and next observation.
+    actions : numpy.ndarray of float32, shape (N, 1)
+        Pedal command in [-1, 1].
+    rewards : numpy.ndarray of float32, shape (N,)
+        Sum of the weighted reward terms.
+    terms : dict of str to numpy.ndarray
+        The weighted terms (``cog``, ``collide``, ``idle``, ``gap``), each ``(N,)``.
+    dones, truncated : numpy.ndarray of bool, shape (N,)
+        Terminal (collision) and time-limit ends.
+    accel : numpy.ndarray, shape (N,)
+        The acceleration the action stands for (m/s^2, mean over the frame interval).
+    speed, gap : numpy.ndarray, shape (N,)
+        Ego speed (m/s) and gap to the lead (m, nan without one) at the next frame.
+    episode : numpy.ndarray of int, shape (N,)
+        Index of the session in ``sources``.
+    sources : list of str
+        The recordings, as ``sub-.._task-.._acq-.._run-..`` labels.
+    inputs : list of Path
+        Every file read (for provenance).
+    """
+
+    frames: np.ndarray
+    obs_index: np.ndarray
+    next_index: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    terms: dict[str, np.ndarray]
+    dones: np.ndarray
+    truncated: np.ndarray
+    accel: np.ndarray
+    speed: np.ndarray
+    gap: np.ndarray
+    episode: np.ndarray
+    sources: list[str] = field(default_factory=list)
+    inputs: list[Path] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    def __repr__(self) -> str:
+        return f"<Demonstrations: {len(self)} transitions from {len(self.sources)} sessions>"
+
+    @property
+    def observation_shape(self) -> tuple[int, ...]:
+        return (self.obs_index.shape[1], *self.frames.shape[1:])
+
+    def observations(self, idx=slice(None)) -> np.ndarray:
+        """Observations of transitions ``idx``: uint8 ``(n, K, H, W)``."""
+        return self.frames[self.obs_index[idx]]
+
+    def next_observations(self, idx=slice(None)) -> np.ndarray:
+        """Next observations of transitions ``idx``: uint8 ``(n, K, H, W)``."""
+        return self.frames[self.next_index[idx]]
+
+    def subset(self, idx) -> Demonstrations:
+        """The transitions ``idx`` (an index array, a mask or a slice), frames shared."""
+        idx = np.arange(len(self))[idx]
+        return Demonstrations(
+            self.frames, self.obs_index[idx], self.next_index[idx], self.actions[idx],
+            self.rewards[idx], {k: v[idx] for k, v in self.terms.items()}, self.dones[idx],
+            self.truncated[idx], self.accel[idx], self.speed[idx], self.gap[idx],
+            self.episode[idx], list(self.sources), list(self.inputs),
+        )  # fmt: skip
+
+    def split_sessions(self, held_out: float, seed: int) -> tuple[Demonstrations, Demonstrations]:
+        """Split by session (no frame in both parts): ``(train, held_out)``.
+
+        With a single session it is split in time instead (the last ``held_out`` fraction).
+        """
+        if not 0 < held_out < 1:
+            raise ValueError(f"held_out must be in (0, 1), got {held_out}")
+        sessions = np.unique(self.episode)
+        if len(sessions) >= 2:
+            rng = np.random.default_rng(seed)
+            n_held = max(1, int(round(held_out * len(sessions))))
+            held = rng.choice(sessions, size=min(n_held, len(sessions) - 1), replace=False)
+            mask = np.isin(self.episode, held)
+        else:
+            mask = np.arange(len(self)) >= int(round((1 - held_out) * len(self)))
+        return self.subset(~mask), self.subset(mask)
+
+
+def _check_columns(rec: Recording, df, needed: Sequence[str]) -> None:
+    missing = [c for c in needed if c not in df.columns]
+    if missing:
+        raise DatasetError(
+            rec.key.vehicle_path(rec.root),
+            f"has no {', '.join(missing)} column(s): a demonstration needs the pedals and the "
+            "ego speed; add them or leave the session out",
+        )
+
+
+def _session(
+    rec: Recording,
+    *,
+    frame_stack: int,
+    params: DriveParams,
+    action_from: str,
+) -> dict | None:
+    frames = rec.frames()
+    frames_path = rec.key.frames_path(rec.root)
+    if tuple(frames.shape[1:]) != FRAME_SHAPE:
+        raise DatasetError(
+            frames_path,
+            f"frames are {frames.shape[1]}x{frames.shape[2]} but the environments observe "
+            f"{FRAME_SHAPE[0]}x{FRAME_SHAPE[1]}: re-render or resize the session's frames",
+        )
+    times = rec.frame_times()
+    if len(times) != len(frames):
+        raise DatasetError(
+            rec.key.frames_index_path(rec.root),
+            f"indexes {len(times)} frames but the .npy holds {len(frames)}: rewrite the index",
+        )
+    if len(times) < 2:
+        return None
+    vehicle = rec.vehicle()
+    _check_columns(rec, vehicle, VEHICLE_COLUMNS)
+    ts = vehicle["timestamp"].to_numpy(dtype=float)
+    speed = vehicle["ego_speed"].to_numpy(dtype=float)
+    gap = vehicle["gap"].to_numpy(dtype=float) if "gap" in vehicle else np.full(len(ts), np.nan)
+    if len(ts) < 2 or np.any(np.diff(ts) <= 0):
+        raise DatasetError(
+            rec.key.vehicle_path(rec.root),
+            "timestamps must increase: sort the vehicle stream by timestamp",
+        )
+    # the frames the vehicle stream covers; interval k is [times[k], times[k + 1])
+    keep = np.flatnonzero((times >= ts[0]) & (times <= ts[-1]))
+    if len(keep) < 2:
+        return None
+    first, last = keep[0], keep[-1]
+    t0, t1 = times[first:last], times[first + 1 : last + 1]
+    if action_from == "pedals":
+        accel_samples = pedal_accel(vehicle["throttle"], vehicle["brake"], params)
+        # mean over the samples on [t0, t1): cumulative sums, one bin per frame interval
+        lo = np.searchsorted(ts, t0, side="left")
+        hi = np.searchsorted(ts, t1, side="left")
+        csum = np.r_[0.0, np.cumsum(accel_samples)]
+        count = hi - lo
+        accel = np.where(count > 0, (csum[hi] - csum[lo]) / np.maximum(count, 1), np.nan)
+        nearest = np.clip(np.searchsorted(ts, t0, side="right") - 1, 0, len(ts) - 1)
+        accel = np.where(count > 0, accel, accel_samples[nearest])
+    else:
+        accel = (np.interp(t1, ts, speed) - np.interp(t0, ts, speed)) / (t1 - t0)
+    actions = action_from_accel(accel, params)
+    speed_next = np.interp(t1, ts, speed)
+    # the gap at the next frame: the nearest sample (interpolation would hide a contact)
+    j = np.clip(np.searchsorted(ts, t1, side="left"), 0, len(ts) - 1)
+    gap_next = gap[j]
+    n = len(t0)
+    k = np.arange(first, first + n)
+    offsets = np.arange(-(frame_stack - 1), 1)
+    obs_index = np.maximum(k[:, None] + offsets[None, :], first)
+    next_index = np.maximum(k[:, None] + 1 + offsets[None, :], first)
+    collided = np.isfinite(gap_next) & (gap_next <= 0)
+    if collided.any():  # the episode ends at the first contact
+        n = int(np.argmax(collided)) + 1
+    return {
+        "frames": np.asarray(frames[first : last + 1]),
+        "frame_offset": first,
+        "obs_index": obs_index[:n],
+        "next_index": next_index[:n],
+        "actions": actions[:n],
+        "accel": accel[:n],
+        "speed": speed_next[:n],
+        "gap": gap_next[:n],
+        "collided": collided[:n],
+        "inputs": [
+            frames_path,
+            rec.key.frames_index_path(rec.root),
+            rec.key.vehicle_path(rec.root),
+        ],
+    }
+
+
+def load_demonstrations(
+    root: str | Path | Dataset,
+    *,
+    task: str = "emergencybraking",
+    subjects: Sequence[str] | None = None,
+    frame_stack: int = 3,
+    reward: RewardConfig = DEFAULT_REWARD,
+    r_cog: CognitiveRewardFn | None = None,
+    params: DriveParams = DEFAULT_PARAMS,
+    action_from: str = "pedals",
+    batch_size: int = 256,
+) -> Demonstrations:
+    """Transitions of every active session of ``task`` (see the module's description).
+
+    Parameters
+    ----------
+    root : path-like | Dataset
+        The dataset (simulated or real; read through :class:`cogdata.Dataset`).
+    task : str
+        The task whose active sessions to read.
+    subjects : list of str | None
+        Only these participants (None: all).
+    frame_stack : int
+        Frames per observation (the environments use 3).
+    reward : RewardConfig
+        Weights of the reward terms.
+    r_cog : callable | None
+        Cognitive reward on a batch of next observations; None gives 0.
+    params : DriveParams
+        The pedal model (throttle, brake and coasting accelerations) of the environments.
+    action_from : {"pedals", "speed"}
+        Derive the action from the recorded pedals, or from the recorded speed change.
+    batch_size : int
+        Observations per ``r_cog`` call.
+
+    Raises
+    ------
+    DatasetError
+        No active session of ``task`` with frames and a vehicle stream, or a malformed stream.
+    """
+    if action_from not in ACTION_SOURCES:
+        raise ValueError(f"action_from must be one of {ACTION_SOURCES}, got {action_from!r}")
+    if frame_stack < 1:
+        raise ValueError(f"frame_stack must be >= 1, got {frame_stack}")
+    ds = root if isinstance(root, Dataset) else Dataset(root)
+    recs = [
+        r
+        for r in ds.recordings(
+            task=task, control="active", subject=list(subjects) if subjects else None
+        )
+        if r.has("frames") and r.has("vehicle")
+    ]
+    if not recs:
+        raise DatasetError(
+            ds.root,
+            f"has no active {task} session with scene frames and a vehicle stream: "
+            "demonstrations need the participant's own driving (control 'active' in scans.tsv)",
+        )
+    parts, sources, inputs = [], [], []
+    for rec in recs:
+        part = _session(rec, frame_stack=frame_stack, params=params, action_from=action_from)
+        if part is None or not len(part["actions"]):
+            continue
+        parts.append(part)
+        sources.append(rec.key.label)
+        inputs.extend(part["inputs"])
+    if not parts:
+        raise DatasetError(ds.root, f"the active {task} sessions hold fewer than two frames each")
+    frames, obs_index, next_index, episode = [], [], [], []
+    base = 0
+    for i, part in enumerate(parts):
+        frames.append(part["frames"])
+        shift = base - part["frame_offset"]
+        obs_index.append(part["obs_index"] + shift)
+        next_index.append(part["next_index"] + shift)
+        episode.append(np.full(len(part["actions"]), i))
+        base += len(part["frames"])
+    cat = {
+        k: np.concatenate([p[k] for p in parts])
+        for k in ("actions", "accel", "speed", "gap", "collided")
+    }
+    n = len(cat["actions"])
+    truncated = np.zeros(n, dtype=bool)
+    ends = np.cumsum([len(p["actions"]) for p in parts]) - 1
+    truncated[ends] = ~cat["collided"][ends]
+    demos = Demonstrations(
+        frames=np.concatenate(frames),
+        obs_index=np.concatenate(obs_index),
+        next_index=np.concatenate(next_index),
+        actions=cat["actions"].astype(np.float32)[:, None],
+        rewards=np.zeros(n, dtype=np.float32),
+        terms={},
+        dones=cat["collided"].astype(bool),
+        truncated=truncated,
+        accel=cat["accel"],
+        speed=cat["speed"],
+        gap=cat["gap"],
+        episode=np.concatenate(episode),
+        sources=sources,
+        inputs=inputs,
+    )
+    cog = np.zeros(n)
+    if r_cog is not None:
+        for start in range(0, n, batch_size):
+            sl = slice(start, min(start + batch_size, n))
+            cog[sl] = np.asarray(r_cog(demos.next_observations(sl)), dtype=float).reshape(-1)
+    rows = [
+        weighted_terms(reward_terms(bool(c), float(v), float(g), float(rc), reward), reward)
+        for c, v, g, rc in zip(demos.dones, demos.speed, demos.gap, cog, strict=True)
+    ]
+    demos.terms = {t: np.array([r[t] for r in rows], dtype=np.float32) for t in TERMS}
+    demos.rewards = np.sum([demos.terms[t] for t in TERMS], axis=0).astype(np.float32)
+    return demos
+
+
+def add_to_buffer(buffer, demos: Demonstrations) -> None:
+    """Add the transitions to an SB3 ``ReplayBuffer`` with one env (truncations flagged)."""
+    if buffer.n_envs != 1:
+        raise ValueError("add_to_buffer fills a replay buffer of one env (n_envs=1)")
+    for i in range(len(demos)):
+        buffer.add(
+            demos.observations([i]),
+            demos.next_observations([i]),
+            demos.actions[i : i + 1],
+            demos.rewards[i : i + 1],
+            demos.dones[i : i + 1],
+            [{"TimeLimit.truncated": bool(demos.truncated[i])}],
+        )
+
+
+#: The frame interval of the environments (s), for callers checking a dataset's rate.
+FRAME_INTERVAL_S = 1.0 / FRAME_RATE

@@ -1,0 +1,101 @@
+"""Truth tests of the benchmark's baselines: human demonstrations, BC, PHIL and RLHF."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from cogdata import Dataset  # noqa: E402
+from cogdata.errors import DatasetError  # noqa: E402
+from cogdata.scene import DriveParams, accel_from_pedals  # noqa: E402
+from rl_demo.demos import (  # noqa: E402
+    accel_from_action,
+    action_from_accel,
+    load_demonstrations,
+)
+
+
+@pytest.fixture(scope="module")
+def demos(tiny_root):
+    return load_demonstrations(tiny_root)
+
+
+# -- demonstrations ----------------------------------------------------------------------------
+
+
+def test_demo_actions_reproduce_the_vehicle_stream(tiny_root, demos):
+    """Through the env's own pedal model (EgoVehicle.longitudinal_accel), each demo action gives
+    the acceleration of the recorded speed change over its frame interval (within 0.01 m/s^2),
+    and equals throttle - brake where one pedal is held over the interval."""
+    from rl_demo.envs import EmergencyBrakingEnv
+
+    env = EmergencyBrakingEnv()
+    env.reset(seed=0)
+    ego = env.unwrapped.vehicle
+    ds = Dataset(tiny_root)
+    recs = ds.recordings(task="emergencybraking", control="active")
+    assert len(demos.sources) == len(recs) == 2  # day and night, active only
+    checked = 0
+    for i, rec in enumerate(recs):
+        v = rec.vehicle()
+        ts, speed = v["timestamp"].to_numpy(), v["ego_speed"].to_numpy()
+        ft = rec.frame_times()
+        mask = demos.episode == i
+        n = int(mask.sum())
+        assert n == len(ft) - 1  # every frame interval, no collision in the simulated drive
+        dv = (np.interp(ft[1 : n + 1], ts, speed) - np.interp(ft[:n], ts, speed)) / np.diff(
+            ft[: n + 1]
+        )
+        env_accel = []
+        for a in demos.actions[mask, 0]:
+            ego.command = float(a)
+            env_accel.append(ego.longitudinal_accel())
+        np.testing.assert_allclose(env_accel, dv, atol=0.01)
+        # throttle - brake where a single pedal position is held over the interval
+        k = np.searchsorted(ts, ft[:n])
+        th = v["throttle"].to_numpy()
+        br = v["brake"].to_numpy()
+        held = np.array([np.ptp(th[j : j + 10]) + np.ptp(br[j : j + 10]) < 1e-9 for j in k])
+        np.testing.assert_allclose(demos.actions[mask, 0][held], (th - br)[k][held], atol=1e-5)
+        checked += held.sum()
+    assert checked > 50
+    assert demos.actions.min() < -0.1 and demos.actions.max() > 0.1  # brakes and throttles
+
+
+def test_demo_observations_stack_frames_as_the_env_does(tiny_root, demos):
+    rec = Dataset(tiny_root).recordings(task="emergencybraking", control="active")[0]
+    frames = np.asarray(rec.frames())
+    obs = demos.observations(slice(0, 4))
+    assert obs.dtype == np.uint8 and obs.shape == (4, 3, 45, 80)
+    np.testing.assert_array_equal(obs[0], frames[[0, 0, 0]])  # reset repeats the first frame
+    np.testing.assert_array_equal(obs[1], frames[[0, 0, 1]])
+    np.testing.assert_array_equal(obs[3], frames[[1, 2, 3]])
+    np.testing.assert_array_equal(demos.next_observations([2])[0], obs[3])
+    # rewards: the gap term of the state after the step (no collision, no idling here)
+    from rl_demo.reward import r_gap
+
+    np.testing.assert_allclose(demos.terms["gap"], r_gap(demos.gap, demos.speed), rtol=1e-5)
+    np.testing.assert_allclose(demos.rewards, sum(demos.terms.values()), rtol=1e-5)
+    assert not demos.dones.any() and demos.truncated.sum() == 2  # one time limit per session
+
+
+def test_action_from_accel_inverts_the_pedal_model_with_both_pedals():
+    p = DriveParams()
+    rng = np.random.default_rng(0)
+    throttle, brake = rng.uniform(0, 1, 200), rng.uniform(0, 0.3, 200)
+    accel = accel_from_pedals(throttle, brake, p)
+    ok = (accel > -p.coast_decel_mps2 - p.brake_decel_full_mps2) & (accel < p.throttle_accel_mps2)
+    np.testing.assert_allclose(accel_from_action(action_from_accel(accel, p), p)[ok], accel[ok])
+    # throttle - brake would not: the pedal model has a coasting offset
+    assert np.abs(accel_from_action(throttle - brake, p) - accel).max() > 0.5
+
+
+def test_demos_refuse_frames_of_another_shape(tiny_copy):
+    rec = Dataset(tiny_copy).recordings(task="emergencybraking", control="active")[0]
+    path = rec.key.frames_path(tiny_copy)
+    n = len(np.load(path, mmap_mode="r"))
+    np.save(path, np.zeros((n, 40, 80), dtype=np.uint8))
+    with pytest.raises(DatasetError, match="re-render or resize"):
+        load_demonstrations(tiny_copy)
