@@ -99,3 +99,79 @@ def test_demos_refuse_frames_of_another_shape(tiny_copy):
     np.save(path, np.zeros((n, 40, 80), dtype=np.uint8))
     with pytest.raises(DatasetError, match="re-render or resize"):
         load_demonstrations(tiny_copy)
+
+
+# -- a small policy for fast tests ---------------------------------------------------------------
+
+
+def _tiny_config(**extra) -> dict:
+    """TD3 with a two-layer CNN (the benchmark's policy is part A's; any SB3 policy works)."""
+    import torch as th
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+    class TinyCnn(BaseFeaturesExtractor):
+        def __init__(self, observation_space, features_dim: int = 32):
+            super().__init__(observation_space, features_dim)
+            c = observation_space.shape[0]
+            self.net = th.nn.Sequential(
+                th.nn.Conv2d(c, 8, 5, stride=3), th.nn.ReLU(),
+                th.nn.Conv2d(8, 16, 3, stride=2), th.nn.ReLU(),
+                th.nn.AdaptiveAvgPool2d((3, 4)), th.nn.Flatten(),
+                th.nn.Linear(16 * 12, features_dim), th.nn.ReLU(),
+            )  # fmt: skip
+
+        def forward(self, obs):
+            return self.net(obs)
+
+    config = {
+        "policy": "CnnPolicy",
+        "policy_kwargs": {"features_extractor_class": TinyCnn, "net_arch": [32, 32]},
+        "td3": {"buffer_size": 2000, "learning_starts": 50, "batch_size": 32},
+    }
+    config.update(extra)
+    return config
+
+
+@pytest.fixture(scope="module")
+def braking_env():
+    from rl_demo.envs import EmergencyBrakingEnv
+
+    env = EmergencyBrakingEnv(max_duration_s=5.0)
+    yield env
+    env.close()
+
+
+# -- BC --------------------------------------------------------------------------------------------
+
+
+def test_bc_lowers_the_actor_mse_on_held_out_sessions(demos, braking_env):
+    """Cloned on one session, the actor's MSE on the other (held out) is well below the
+    untrained actor's, and no worse than a constant guess (the held-out actions' variance).
+
+    Measured ceiling: the simulated participant's pedals depend on hidden state (a time gap drawn
+    anew after each braking, reaction delays), so even a regressor on the true gap and speeds
+    (gradient boosting, one session held out of four 90-s ones) reaches only 0.5-0.9 of the
+    variance; on these 30-s sessions BC gets ~1.0 of it and 0.4 of the untrained MSE."""
+    from rl_demo.algos._build import make_td3
+    from rl_demo.algos.bc import actor_mse, build_bc
+
+    train, held = demos.split_sessions(0.5, seed=0)
+    assert set(train.episode).isdisjoint(held.episode)
+    config = _tiny_config(bc={"epochs": 15, "batch_size": 32, "learning_rate": 3e-3})
+    untrained = make_td3(braking_env, config, seed=1)
+    before = actor_mse(untrained, held)
+    model = build_bc(braking_env, config, seed=1, demos=train)
+    after = actor_mse(model, held)
+    variance = float(np.var(held.actions))
+    assert after < 0.5 * before, (before, after)
+    assert after < 1.1 * variance, (after, variance)
+    assert model.bc_history["loss"][-1] < model.bc_history["loss"][0]
+    for p, q in zip(model.actor.parameters(), model.actor_target.parameters(), strict=True):
+        assert th_equal(p, q)  # the target actor starts from the cloned actor
+    model.learn(60)  # then TD3 goes on
+
+
+def th_equal(a, b) -> bool:
+    import torch as th
+
+    return bool(th.equal(a.detach(), b.detach()))

@@ -1,0 +1,59 @@
+"""What the baselines' builders share: the TD3 model from a method's config, the demonstrations.
+
+A builder is ``build_<name>(env, config, seed, **context) -> model``. ``config`` keys read here:
+
+* ``policy`` (default ``"CnnPolicy"``) and ``policy_kwargs``: the TD3 policy;
+* ``td3``: keyword arguments of the TD3 class (``learning_rate``, ``buffer_size``, ...).
+
+``context`` keys read here:
+
+* ``td3_class``: the TD3 class to build (default SB3's ``TD3``; the benchmark passes its own
+  subclass);
+* ``demos``: :class:`~rl_demo.demos.Demonstrations`, or ``dataset`` (a dataset root, whose
+  active sessions are read with :func:`~rl_demo.demos.load_demonstrations` and the method's
+  ``demos`` config as keyword arguments).
+"""
+
+from __future__ import annotations
+
+import torch as th
+from stable_baselines3 import TD3
+
+from ..demos import Demonstrations, load_demonstrations
+
+
+def make_td3(env, config: dict, seed: int, td3_class=None, **overrides):
+    """A TD3 model (``td3_class``, default SB3's) from a method's config."""
+    th.set_num_threads(1)
+    cls = td3_class or TD3
+    kwargs = {**dict(config.get("td3", {})), **overrides}
+    policy_kwargs = config.get("policy_kwargs")
+    if policy_kwargs is not None:
+        kwargs.setdefault("policy_kwargs", dict(policy_kwargs))
+    return cls(config.get("policy", "CnnPolicy"), env, seed=seed, **kwargs)
+
+
+def demos_from_context(config: dict, context: dict) -> Demonstrations:
+    """The demonstrations a builder was given (``demos``) or the dataset's (``dataset``)."""
+    if context.get("demos") is not None:
+        return context["demos"]
+    if context.get("dataset") is not None:
+        return load_demonstrations(context["dataset"], **dict(config.get("demos", {})))
+    raise ValueError(
+        "this method needs human demonstrations: pass demos=Demonstrations or dataset=ROOT"
+    )
+
+
+def check_demos_fit(model, demos: Demonstrations) -> None:
+    """Refuse demonstrations whose observations or actions do not fit the model's spaces."""
+    obs_shape = tuple(model.observation_space.shape)
+    if demos.observation_shape != obs_shape:
+        raise ValueError(
+            f"demonstrations have observations {demos.observation_shape}, the environment "
+            f"{obs_shape}: load them with frame_stack={obs_shape[0]}"
+        )
+    if tuple(model.action_space.shape) != (demos.actions.shape[1],):
+        raise ValueError(
+            f"demonstrations have {demos.actions.shape[1]}-d actions, the environment "
+            f"{model.action_space.shape}: they drive the longitudinal command only"
+        )
