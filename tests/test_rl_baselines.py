@@ -175,3 +175,106 @@ def th_equal(a, b) -> bool:
     import torch as th
 
     return bool(th.equal(a.detach(), b.detach()))
+
+
+# -- PHIL ------------------------------------------------------------------------------------------
+
+
+def _vector_buffer(size: int, n_envs: int = 1, **kwargs):
+    from gymnasium import spaces
+
+    from rl_demo.algos.phil import PrioritizedDemoReplayBuffer
+
+    obs_space = spaces.Box(-1e6, 1e6, shape=(2,), dtype=np.float32)
+    act_space = spaces.Box(-1, 1, shape=(1,), dtype=np.float32)
+    return PrioritizedDemoReplayBuffer(size, obs_space, act_space, "cpu", n_envs=n_envs, **kwargs)
+
+
+def _vector_demos(n: int):
+    """Demonstrations with 2-d observations ``(i, -1)`` (``frames`` rows are the observations)."""
+    from rl_demo.demos import Demonstrations
+
+    frames = np.stack([np.arange(n + 1), -np.ones(n + 1)], axis=1).astype(np.float32)
+    idx = np.arange(n)
+    return Demonstrations(
+        frames=frames, obs_index=idx, next_index=idx + 1,
+        actions=np.full((n, 1), 0.5, np.float32), rewards=np.ones(n, np.float32), terms={},
+        dones=np.zeros(n, bool), truncated=np.zeros(n, bool), accel=np.zeros(n),
+        speed=np.zeros(n), gap=np.zeros(n), episode=np.zeros(n, int),
+    )  # fmt: skip
+
+
+def _add_agent(buffer, i: int) -> None:
+    n = buffer.n_envs
+    obs = np.tile([[float(i), 1.0]], (n, 1)).astype(np.float32)
+    buffer.add(obs, obs, np.zeros((n, 1)), np.zeros(n), np.zeros(n), [{}] * n)
+
+
+def test_per_sampling_follows_the_priorities_and_weights_correct_them():
+    """Proportional sampling: the frequencies of 40,000 draws match p^alpha / sum p^alpha (within
+    4 standard errors) and the importance weights are (N P)^-beta / max over the buffer."""
+    buffer = _vector_buffer(64, alpha=0.7, beta=0.5, priority_eps=1e-3, demo_eps=0.0)
+    for i in range(8):
+        _add_agent(buffer, i)
+    td = np.array([0.0, 0.5, 1.0, 2.0, 4.0, 0.1, 8.0, 0.0])
+    buffer.update_priorities(np.arange(8), td)
+    expected = (np.abs(td) + 1e-3) ** 0.7
+    expected /= expected.sum()
+    np.random.seed(0)
+    counts = np.zeros(8)
+    for _ in range(40):
+        s = buffer.sample(1000)
+        counts += np.bincount(s.indices, minlength=8)[:8]
+        assert (s.observations[:, 0].numpy() == s.indices).all()  # the rows drawn are returned
+        w = (8 * expected[s.indices]) ** -0.5
+        w_max = (8 * expected.min()) ** -0.5  # the weight of the least likely transition
+        np.testing.assert_allclose(s.weights.numpy()[:, 0], w / w_max, rtol=1e-5)
+    freq = counts / counts.sum()
+    se = np.sqrt(expected * (1 - expected) / counts.sum())
+    assert (np.abs(freq - expected) < 4 * se + 1e-4).all(), (freq, expected)
+    # alpha = 0: uniform, whatever the priorities
+    buffer.alpha = 0.0
+    np.testing.assert_allclose(buffer.probabilities()[:8], 1 / 8)
+
+
+def test_per_demonstrations_survive_a_full_wrap_and_keep_their_bonus():
+    for n_envs in (1, 2):
+        buffer = _vector_buffer(40, n_envs=n_envs, demo_eps=0.5)
+        demos = _vector_demos(7)
+        buffer.add_demonstrations(demos)
+        rows = buffer.demo_rows
+        assert rows == -(-7 // n_envs) and buffer.n_demos == 7
+        for i in range(100, 100 + 3 * buffer.buffer_size):  # three full wraps
+            _add_agent(buffer, i)
+        assert buffer.full and buffer.n_demos == 7
+        demo_obs = buffer.observations[:rows].reshape(-1, 2)[:7]
+        np.testing.assert_array_equal(demo_obs[:, 0], np.arange(7))  # untouched
+        agent = buffer.observations[rows:, 0, 0]
+        newest = 100 + 3 * buffer.buffer_size - 1
+        assert agent.max() == newest and agent.min() == newest - (buffer.buffer_size - rows) + 1
+        # the demo bonus stays after a priority update; demos are still drawn
+        s = buffer.sample(2000)
+        assert s.is_demo.any() and (~s.is_demo).any()
+        buffer.update_priorities(s.indices, np.zeros(len(s.indices)))
+        assert np.allclose(buffer.priorities[buffer.is_demo], 0.5 + buffer.priority_eps)
+        assert np.allclose(buffer.priorities[buffer.valid & ~buffer.is_demo], buffer.priority_eps)
+        assert not buffer.valid.reshape(-1)[7 : rows * n_envs].any()  # a half row stays empty
+
+
+def test_phil_trains_from_demos_and_updates_priorities(demos, braking_env):
+    from rl_demo.algos.phil import PHILTD3, build_phil
+
+    config = _tiny_config()
+    config["td3"] = {**config["td3"], "learning_starts": 20, "buffer_size": 700}
+    model = build_phil(braking_env, config, seed=0, demos=demos)
+    assert isinstance(model, PHILTD3)
+    buffer = model.replay_buffer
+    assert buffer.n_demos == len(demos) == 598
+    before = buffer.priorities.copy()
+    model.learn(150)  # the agent's 150 transitions wrap the 102 free rows
+    assert buffer.full and buffer.n_demos == len(demos)
+    np.testing.assert_array_equal(buffer.observations[: len(demos), 0], demos.observations())
+    changed = buffer.valid & (buffer.priorities != before)
+    assert changed[buffer.is_demo].sum() > 50  # TD errors replaced the initial priorities
+    assert (buffer.priorities[buffer.is_demo] >= buffer.demo_eps).all()
+    assert 0.4 < buffer.beta <= 1.0

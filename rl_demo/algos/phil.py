@@ -1,0 +1,306 @@
+"""PHIL: TD3 with human demonstrations kept in a prioritised replay buffer.
+
+:class:`PrioritizedDemoReplayBuffer` is SB3's ``ReplayBuffer`` with proportional prioritised
+sampling (Schaul et al. 2016): transition ``i`` is drawn with probability
+``P(i) = p_i^alpha / sum_j p_j^alpha`` and weighted by ``w_i = (N P(i))^-beta / max_j w_j``.
+Priorities are TD errors, ``p_i = |delta_i| + eps``, plus a bonus ``demo_eps`` for
+demonstrations (as in DQfD / DDPGfD), new transitions enter at the largest priority so far.
+Demonstrations are written once into the first rows of the buffer and never evicted: the
+agent's transitions ring over the rows after them.
+
+:class:`PHILTD3` is SB3's ``TD3`` whose ``train()`` weights each sample's critic loss by its
+importance weight, updates the priorities with the new TD errors (of the first critic), and
+anneals ``beta`` to 1 over training. The actor loss is TD3's; :meth:`PHILTD3.extra_actor_loss`
+and :meth:`PHILTD3.extra_critic_loss` are hooks for auxiliary losses of a subclass (the
+benchmark's TTC head), and :func:`phil_class` makes the same class on another TD3 subclass.
+
+Config (``config["phil"]``): ``alpha`` (0.6), ``beta`` (0.4, annealed to ``beta_final`` 1.0),
+``priority_eps`` (1e-3), ``demo_eps`` (1.0).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from stable_baselines3 import TD3
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.utils import polyak_update
+from torch.nn import functional as F
+
+from ..demos import Demonstrations
+from ._build import check_demos_fit, demos_from_context, make_td3
+
+PHIL_DEFAULTS = {
+    "alpha": 0.6,
+    "beta": 0.4,
+    "beta_final": 1.0,
+    "priority_eps": 1e-3,
+    "demo_eps": 1.0,
+}
+
+
+class PrioritizedReplayBufferSamples(NamedTuple):
+    """SB3's ``ReplayBufferSamples`` plus importance weights, buffer indices and demo flags."""
+
+    observations: th.Tensor
+    actions: th.Tensor
+    next_observations: th.Tensor
+    dones: th.Tensor
+    rewards: th.Tensor
+    discounts: th.Tensor | None
+    weights: th.Tensor  # (batch, 1)
+    indices: np.ndarray  # flat indices row * n_envs + env
+    is_demo: np.ndarray  # bool (batch,)
+
+
+class PrioritizedDemoReplayBuffer(ReplayBuffer):
+    """Proportional prioritised replay whose demonstrations are never evicted.
+
+    Parameters
+    ----------
+    buffer_size, observation_space, action_space, device, n_envs, handle_timeout_termination
+        As SB3's ``ReplayBuffer`` (``optimize_memory_usage`` is not supported).
+    alpha : float
+        Priority exponent (0: uniform sampling).
+    beta : float
+        Importance-weight exponent (1: full correction); :class:`PHILTD3` anneals it.
+    priority_eps : float
+        Added to every ``|TD error|`` so that no transition gets probability 0.
+    demo_eps : float
+        Extra priority of demonstrations.
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space,
+        action_space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        *,
+        alpha: float = 0.6,
+        beta: float = 0.4,
+        priority_eps: float = 1e-3,
+        demo_eps: float = 1.0,
+    ) -> None:
+        if optimize_memory_usage:
+            raise ValueError(
+                "PrioritizedDemoReplayBuffer does not support optimize_memory_usage (a demo row "
+                "would share its next observation with an agent row)"
+            )
+        if alpha < 0 or beta < 0 or not priority_eps > 0 or demo_eps < 0:
+            raise ValueError("need alpha >= 0, beta >= 0, priority_eps > 0 and demo_eps >= 0")
+        super().__init__(
+            buffer_size, observation_space, action_space, device, n_envs=n_envs,
+            optimize_memory_usage=False, handle_timeout_termination=handle_timeout_termination,
+        )  # fmt: skip
+        self.alpha, self.beta = float(alpha), float(beta)
+        self.priority_eps, self.demo_eps = float(priority_eps), float(demo_eps)
+        shape = (self.buffer_size, self.n_envs)
+        self.priorities = np.zeros(shape, dtype=np.float64)
+        self.valid = np.zeros(shape, dtype=bool)
+        self.is_demo = np.zeros(shape, dtype=bool)
+        #: Rows holding demonstrations (the agent's transitions ring over the rows after them).
+        self.demo_rows = 0
+        self.max_priority = 1.0
+
+    # -- filling -----------------------------------------------------------------------------
+
+    def add_demonstrations(self, demos: Demonstrations) -> None:
+        """Write the demonstrations into the first rows (before any agent transition)."""
+        if self.pos != 0 or self.full or self.demo_rows:
+            raise ValueError("add the demonstrations to an empty buffer, once")
+        n = len(demos)
+        rows = -(-n // self.n_envs)
+        if rows >= self.buffer_size:
+            raise ValueError(
+                f"{n} demonstrations need {rows} of the buffer's {self.buffer_size} rows and "
+                "leave none for the agent: raise buffer_size"
+            )
+        flat = np.arange(n)
+        r, e = np.divmod(flat, self.n_envs)
+        self.observations[r, e] = demos.observations()
+        self.next_observations[r, e] = demos.next_observations()
+        self.actions[r, e] = demos.actions.reshape(n, self.action_dim)
+        self.rewards[r, e] = demos.rewards
+        self.dones[r, e] = demos.dones
+        if self.handle_timeout_termination:
+            self.timeouts[r, e] = demos.truncated
+        self.valid[r, e] = True
+        self.is_demo[r, e] = True
+        self.priorities[r, e] = self.max_priority + self.demo_eps
+        self.demo_rows = rows
+        self.pos = rows
+
+    def add(self, obs, next_obs, action, reward, done, infos: list[dict[str, Any]]) -> None:
+        row = self.pos
+        super().add(obs, next_obs, action, reward, done, infos)
+        self.valid[row] = True
+        self.is_demo[row] = False
+        self.priorities[row] = self.max_priority
+        if self.pos == 0:  # wrapped: the demonstrations' rows are not overwritten
+            self.pos = self.demo_rows
+
+    def size(self) -> int:
+        return self.buffer_size if self.full else self.pos
+
+    @property
+    def n_demos(self) -> int:
+        return int(self.is_demo.sum())
+
+    # -- sampling ----------------------------------------------------------------------------
+
+    def probabilities(self) -> np.ndarray:
+        """Sampling probability of every slot, flat (``row * n_envs + env``); 0 where empty."""
+        p = np.where(self.valid, self.priorities, 0.0).reshape(-1) ** self.alpha
+        p[~self.valid.reshape(-1)] = 0.0
+        total = p.sum()
+        if not total > 0:
+            raise ValueError("the replay buffer is empty")
+        return p / total
+
+    def sample(self, batch_size: int, env=None) -> PrioritizedReplayBufferSamples:
+        probs = self.probabilities()
+        cdf = np.cumsum(probs)
+        draws = np.random.random(batch_size) * cdf[-1]
+        flat = np.minimum(np.searchsorted(cdf, draws, side="right"), len(cdf) - 1)
+        # a draw landing on an empty slot (probability 0, rounding) moves to a valid one
+        bad = ~self.valid.reshape(-1)[flat]
+        if bad.any():
+            valid_flat = np.flatnonzero(self.valid.reshape(-1))
+            flat[bad] = valid_flat[np.searchsorted(valid_flat, flat[bad]) % len(valid_flat)]
+        n_valid = int(self.valid.sum())
+        weights = (n_valid * probs[flat]) ** (-self.beta)
+        p_min = probs[probs > 0].min()
+        weights /= (n_valid * p_min) ** (-self.beta)  # the largest possible weight is 1
+        rows, envs = np.divmod(flat, self.n_envs)
+        data = (
+            self._normalize_obs(self.observations[rows, envs, :], env),
+            self.actions[rows, envs, :],
+            self._normalize_obs(self.next_observations[rows, envs, :], env),
+            (self.dones[rows, envs] * (1 - self.timeouts[rows, envs])).reshape(-1, 1),
+            self._normalize_reward(self.rewards[rows, envs].reshape(-1, 1), env),
+        )
+        tensors = tuple(map(self.to_torch, data))
+        return PrioritizedReplayBufferSamples(
+            *tensors,
+            None,
+            self.to_torch(weights.astype(np.float32).reshape(-1, 1)),
+            flat,
+            self.is_demo[rows, envs].copy(),
+        )
+
+    def update_priorities(self, indices: np.ndarray, td_errors: np.ndarray) -> None:
+        """``p = |td_error| + priority_eps`` (+ ``demo_eps`` for demonstrations)."""
+        indices = np.asarray(indices, dtype=np.int64)
+        rows, envs = np.divmod(indices, self.n_envs)
+        p = np.abs(np.asarray(td_errors, dtype=np.float64).reshape(-1)) + self.priority_eps
+        p = p + self.demo_eps * self.is_demo[rows, envs]
+        self.priorities[rows, envs] = p
+        self.max_priority = max(self.max_priority, float(p.max()))
+
+
+class _PrioritizedTrain:
+    """TD3's ``train()`` with importance-weighted critic losses and priority updates."""
+
+    beta_start: float = 0.4
+    beta_final: float = 1.0
+
+    def extra_critic_loss(self, replay_data) -> th.Tensor | float:
+        """Added to the critic loss (hook for subclasses; 0 here)."""
+        return 0.0
+
+    def extra_actor_loss(self, replay_data) -> th.Tensor | float:
+        """Added to the actor loss (hook for subclasses, e.g. an auxiliary head; 0 here)."""
+        return 0.0
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        buffer = self.replay_buffer
+        if not isinstance(buffer, PrioritizedDemoReplayBuffer):
+            raise TypeError("PHIL needs replay_buffer_class=PrioritizedDemoReplayBuffer")
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        progress = 1.0 - float(self._current_progress_remaining)
+        buffer.beta = self.beta_start + (self.beta_final - self.beta_start) * progress
+        actor_losses, critic_losses, demo_share = [], [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            data = buffer.sample(batch_size, env=self._vec_normalize_env)
+            discounts = data.discounts if data.discounts is not None else self.gamma
+            with th.no_grad():
+                noise = data.actions.clone().data.normal_(0, self.target_policy_noise)
+                noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+                next_actions = (self.actor_target(data.next_observations) + noise).clamp(-1, 1)
+                next_q = th.cat(self.critic_target(data.next_observations, next_actions), dim=1)
+                next_q, _ = th.min(next_q, dim=1, keepdim=True)
+                target_q = data.rewards + (1 - data.dones) * discounts * next_q
+            current_q = self.critic(data.observations, data.actions)
+            critic_loss = sum(
+                (data.weights * F.mse_loss(q, target_q, reduction="none")).mean() for q in current_q
+            )
+            critic_loss = critic_loss + self.extra_critic_loss(data)
+            critic_losses.append(float(critic_loss.detach()))
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+            td_error = (target_q - current_q[0]).detach().cpu().numpy()
+            buffer.update_priorities(data.indices, td_error)
+            demo_share.append(float(data.is_demo.mean()))
+
+            if self._n_updates % self.policy_delay == 0:
+                actor_loss = -self.critic.q1_forward(
+                    data.observations, self.actor(data.observations)
+                ).mean()
+                actor_loss = actor_loss + self.extra_actor_loss(data)
+                actor_losses.append(float(actor_loss.detach()))
+                self.actor.optimizer.zero_grad()
+                actor_loss.backward()
+                self.actor.optimizer.step()
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+                polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+                polyak_update(
+                    self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0
+                )
+                polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if actor_losses:
+            self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+        self.logger.record("train/demo_share", np.mean(demo_share))
+        self.logger.record("train/per_beta", buffer.beta)
+
+
+class PHILTD3(_PrioritizedTrain, TD3):
+    """SB3 TD3 trained from a :class:`PrioritizedDemoReplayBuffer` (see the module)."""
+
+
+def phil_class(base: type = TD3) -> type:
+    """PHIL's training step on ``base`` (a TD3 subclass): ``PHILTD3`` for SB3's TD3."""
+    if base is TD3:
+        return PHILTD3
+    return type(f"PHIL{base.__name__}", (_PrioritizedTrain, base), {})
+
+
+def build_phil(env, config: dict, seed: int, **context):
+    """TD3 whose replay buffer holds the demonstrations, prioritised by TD error.
+
+    See :mod:`rl_demo.algos._build` for the config and context keys; ``config["phil"]``
+    holds the buffer's ``alpha``, ``beta``, ``beta_final``, ``priority_eps``, ``demo_eps``.
+    """
+    demos = demos_from_context(config, context)
+    options = {**PHIL_DEFAULTS, **dict(config.get("phil", {}))}
+    beta_final = options.pop("beta_final")
+    cls = phil_class(context.get("td3_class") or TD3)
+    model = make_td3(
+        env, config, seed, cls,
+        replay_buffer_class=PrioritizedDemoReplayBuffer, replay_buffer_kwargs=options,
+    )  # fmt: skip
+    model.beta_start, model.beta_final = options["beta"], float(beta_final)
+    check_demos_fit(model, demos)
+    model.replay_buffer.add_demonstrations(demos)
+    return model
