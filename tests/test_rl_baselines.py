@@ -278,3 +278,151 @@ def test_phil_trains_from_demos_and_updates_priorities(demos, braking_env):
     assert changed[buffer.is_demo].sum() > 50  # TD errors replaced the initial priorities
     assert (buffer.priorities[buffer.is_demo] >= buffer.demo_eps).all()
     assert 0.4 < buffer.beta <= 1.0
+
+
+# -- RLHF ------------------------------------------------------------------------------------------
+
+
+def _synthetic_clips(n: int, seed: int, steps: int = 20, k: int = 3):
+    """Clips closing in on a lead box at 2 m/s from a gap drawn in [1, 16] m.
+
+    The box is drawn in perspective (bottom edge, height and width ~ 1 / distance), so the
+    frames show the gap; the truth is TTC = gap / 2 s (capped at 5 s as ``info["ttc"]``) and
+    a collision on every step with gap <= 0.
+    """
+    from rl_demo.algos.rlhf import ClipSet
+
+    rng = np.random.default_rng(seed)
+    g0 = rng.uniform(1.0, 16.0, n)
+    t = (np.arange(-(k - 1), steps) + 1) * 0.1  # frame times; step j ends with frame j + k - 1
+    gap = g0[:, None] - 2.0 * t[None, :]
+    frames = np.zeros((n, steps + k - 1, 45, 80), np.uint8)
+    frames[:, :, 20:] = 90  # sky above the horizon, road below
+    d = np.maximum(gap, 0.05) + 2.25  # from the driver's eye
+    bottom, half_w = np.minimum(20 + 48 / d, 45), np.minimum(36 / d, 40)
+    top = np.maximum(bottom - 60 / d, 0)
+    for i in range(n):
+        for j in range(steps + k - 1):
+            rows = slice(int(top[i, j]), int(np.ceil(bottom[i, j])))
+            cols = slice(int(40 - half_w[i, j]), int(np.ceil(40 + half_w[i, j])))
+            frames[i, j, rows, cols] = 240
+    step_gap = gap[:, k - 1 :]
+    ttc = np.clip(step_gap / 2.0, 0, 5)
+    ids = [f"s{seed}-{i:03d}" for i in range(n)]
+    actions = np.zeros((n, steps, 1), np.float32)
+    return ClipSet(ids, frames, actions, (step_gap <= 0).sum(1), ttc.min(1), k)
+
+
+def test_bradley_terry_model_recovers_a_known_preference():
+    """Trained on 360 pairs of 120 clips labelled by an annotator with a 10 % error rate (and
+    cannot-tell answers), the model orders > 90 % of the decided pairs of 80 unseen clips as
+    the truth does (fewer collisions, then larger smallest TTC)."""
+    from rl_demo.algos.rlhf import (
+        SimulatedAnnotator,
+        preference_accuracy,
+        safer,
+        train_preference_model,
+    )
+
+    train, held = _synthetic_clips(120, 0), _synthetic_clips(80, 1)
+    annotator = SimulatedAnnotator(error_rate=0.1, ttc_margin_s=0.5, seed=0)
+    prefs = annotator.annotate(train, 360)
+    index = train.index()
+    left, right = prefs["left"].map(index).to_numpy(), prefs["right"].map(index).to_numpy()
+    truth = safer(train, left, right, 0.5)
+    decided = truth != "cannot_tell"
+    error = np.mean(prefs["choice"].to_numpy()[decided] != truth[decided])
+    assert 0.05 < error < 0.16, error  # the stated error rate (binomial, ~300 decided pairs)
+    assert (prefs["choice"] == "cannot_tell").sum() == (~decided).sum() > 10
+    net, history = train_preference_model(
+        train, prefs, epochs=4, learning_rate=3e-3, batch_pairs=32, seed=0
+    )
+    rng = np.random.default_rng(5)
+    hl = rng.integers(0, len(held), 400)
+    hr = (hl + rng.integers(1, len(held), 400)) % len(held)
+    held_truth = safer(held, hl, hr, 0.5)
+    assert (held_truth != "cannot_tell").sum() > 250
+    accuracy = preference_accuracy(net, held, hl, hr, held_truth)
+    assert accuracy > 0.9, (accuracy, history["loss"])
+    # standardised on the training clips' steps
+    from rl_demo.algos.rlhf import PreferenceReward
+
+    r = PreferenceReward(net)(train.observations(np.arange(20)).reshape(-1, 3, 45, 80))
+    assert abs(r.mean()) < 0.6 and 0.3 < r.std() < 2.0
+
+
+def test_annotator_is_seeded_and_cannot_tell_close_clips():
+    from rl_demo.algos.rlhf import SimulatedAnnotator
+
+    clips = _synthetic_clips(30, 2, steps=4)
+    clips.min_ttc[:] = np.linspace(0, 5, 30)
+    clips.collisions[:] = 0
+    clips.collisions[0] = 1
+    left, right = np.array([0, 2, 10, 29]), np.array([1, 3, 20, 28])
+    exact = SimulatedAnnotator(error_rate=0.0, ttc_margin_s=0.5)(clips, left, right)
+    # a collision loses; 0.17 s apart is too close to tell; 1.7 s is not
+    assert list(exact) == ["right", "cannot_tell", "right", "cannot_tell"]
+    a = SimulatedAnnotator(error_rate=0.3, seed=4).annotate(clips, 200)
+    b = SimulatedAnnotator(error_rate=0.3, seed=4).annotate(clips, 200)
+    assert a.equals(b) and set(a["choice"]) <= {"left", "right", "cannot_tell"}
+    with pytest.raises(ValueError, match="error_rate"):
+        SimulatedAnnotator(error_rate=0.7)
+
+
+def test_preferences_csv_and_clip_set_round_trip(tmp_path):
+    from rl_demo.algos.rlhf import ClipSet, PreferenceError, read_preferences
+
+    clips = _synthetic_clips(4, 3, steps=5)
+    folder = clips.save(tmp_path / "clips")
+    back = ClipSet.load(folder)
+    assert back.ids == clips.ids and np.array_equal(back.frames, clips.frames)
+    np.testing.assert_allclose(back.min_ttc, clips.min_ttc, atol=1e-4)
+    a, b, c = clips.ids[:3]
+    good = tmp_path / "good.csv"
+    good.write_text(f"left,right,choice\n{a},{b},LEFT\n{b}, {c},cannot tell\n{c},{a},right\n")
+    table = read_preferences(good, clips.ids)
+    assert list(table["choice"]) == ["left", "cannot_tell", "right"]
+    assert list(table["right"]) == [b, c, a]
+    bad = {
+        "left,right\nx,y\n": "no choice column",
+        f"left,right,choice\n{a},nope,left\n": "line 2: right clip 'nope' is not in the clip set",
+        f"left,right,choice\n{a},{a},left\n": "against itself",
+        f"left,right,choice\n{a},{b},both\n": "line 2: choice 'both' is not left, right",
+        "left,right,choice\n": "holds no preference",
+    }
+    for i, (text, message) in enumerate(bad.items()):
+        path = tmp_path / f"bad{i}.csv"
+        path.write_text(text)
+        with pytest.raises(PreferenceError, match=message) as info:
+            read_preferences(path, clips.ids)
+        assert "\n" not in str(info.value) and str(path) in str(info.value)
+    with pytest.raises(PreferenceError, match="not found"):
+        read_preferences(tmp_path / "missing.csv", clips.ids)
+
+
+def test_preference_reward_wrapper_adds_the_model_reward(braking_env):
+    import torch as th
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from rl_demo.algos.rlhf import PreferenceReward, PreferenceRewardNet, PreferenceRewardWrapper
+    from rl_demo.envs import EmergencyBrakingEnv
+
+    th.manual_seed(0)
+    reward = PreferenceReward(PreferenceRewardNet())
+    plain = DummyVecEnv([lambda: EmergencyBrakingEnv(max_duration_s=5.0)])
+    wrapped = PreferenceRewardWrapper(
+        DummyVecEnv([lambda: EmergencyBrakingEnv(max_duration_s=5.0)]), reward, weight=2.0
+    )
+    plain.seed(3)
+    wrapped.seed(3)
+    plain.reset()
+    wrapped.reset()
+    for _ in range(5):
+        action = np.array([[0.3]], dtype=np.float32)
+        obs_p, r_p, _, _ = plain.step(action)
+        obs_w, r_w, _, info = wrapped.step(action)
+        np.testing.assert_array_equal(obs_p, obs_w)
+        expected = r_p + 2.0 * reward(obs_w)
+        np.testing.assert_allclose(r_w, expected, rtol=1e-5)
+        assert info[0]["rewards"]["pref"] == pytest.approx(2.0 * info[0]["reward_terms"]["pref"])
+        assert sum(info[0]["rewards"].values()) == pytest.approx(float(r_w[0]), rel=1e-5)
