@@ -426,3 +426,57 @@ def test_preference_reward_wrapper_adds_the_model_reward(braking_env):
         np.testing.assert_allclose(r_w, expected, rtol=1e-5)
         assert info[0]["rewards"]["pref"] == pytest.approx(2.0 * info[0]["reward_terms"]["pref"])
         assert sum(info[0]["rewards"].values()) == pytest.approx(float(r_w[0]), rel=1e-5)
+
+
+@pytest.mark.slow
+def test_rlhf_on_braking_clips_then_td3(tmp_path):
+    """End to end on the braking env: scripted clips hold both collisions and safe driving; the
+    model trained on the simulated annotator's answers orders > 80 % of the decided pairs of
+    held-out env clips as the truth does; TD3 then runs on the wrapped reward."""
+    from rl_demo.algos.rlhf import (
+        ClipSet,
+        SimulatedAnnotator,
+        build_rlhf,
+        collect_clips,
+        preference_accuracy,
+        safer,
+    )
+    from rl_demo.envs import EmergencyBrakingEnv
+
+    env = EmergencyBrakingEnv(max_duration_s=20.0)
+    clips = collect_clips(env, 240, seed=0)
+    assert 0.1 < (clips.collisions > 0).mean() < 0.9
+    assert clips.min_ttc.max() >= 4.0
+
+    def sub(idx):
+        ids = [clips.ids[i] for i in idx]
+        return ClipSet(ids, clips.frames[idx], clips.actions[idx], clips.collisions[idx],
+                       clips.min_ttc[idx], clips.frame_stack)  # fmt: skip
+
+    train, held = sub(np.arange(160)), sub(np.arange(160, 240))
+    prefs = SimulatedAnnotator(0.1, 0.5, seed=0).annotate(train, 480)
+    config = _tiny_config(rlhf={"epochs": 6, "learning_rate": 3e-3, "weight": 1.0})
+    model = build_rlhf(env, config, seed=0, clips=train, preferences=prefs)
+    rng = np.random.default_rng(5)
+    hl = rng.integers(0, 80, 400)
+    hr = (hl + rng.integers(1, 80, 400)) % 80
+    truth = safer(held, hl, hr, 0.5)
+    accuracy = preference_accuracy(model.preference_reward.net, held, hl, hr, truth)
+    assert accuracy > 0.8, accuracy
+    model.learn(100)
+    assert model.num_timesteps == 100
+
+
+@pytest.mark.slow
+def test_bc_and_phil_build_from_a_dataset_root(tiny_root, braking_env):
+    from rl_demo.algos.bc import build_bc
+    from rl_demo.algos.phil import build_phil
+
+    config = _tiny_config(bc={"epochs": 2}, demos={"action_from": "speed"})
+    model = build_bc(braking_env, config, seed=0, dataset=tiny_root)
+    assert model.bc_history["n"] == 598
+    model = build_phil(braking_env, _tiny_config(), seed=0, dataset=tiny_root)
+    assert model.replay_buffer.n_demos == 598
+    model.learn(80)
+    with pytest.raises(ValueError, match="needs human demonstrations"):
+        build_bc(braking_env, config, seed=0)

@@ -24,7 +24,7 @@
   ``info["reward_terms"]["pref"]`` and ``info["rewards"]["pref"]`` record it.
 
 Config (``config["rlhf"]``): ``n_clips`` (200), ``n_pairs`` (600), ``error_rate`` (0.1),
-``ttc_margin_s`` (0.5), ``epochs`` (40), ``learning_rate`` (1e-3), ``weight`` (1.0),
+``ttc_margin_s`` (0.5), ``epochs`` (20), ``learning_rate`` (3e-3), ``weight`` (1.0),
 ``clip_steps`` (20).
 """
 
@@ -63,8 +63,8 @@ CHOICE_ALIASES = {
 #: Target probability that the left clip is preferred, per choice.
 TARGETS = {"left": 1.0, "right": 0.0, "cannot_tell": 0.5}
 RLHF_DEFAULTS = {
-    "n_clips": 200, "n_pairs": 600, "error_rate": 0.1, "ttc_margin_s": 0.5, "epochs": 40,
-    "learning_rate": 1e-3, "weight": 1.0, "clip_steps": CLIP_STEPS,
+    "n_clips": 200, "n_pairs": 600, "error_rate": 0.1, "ttc_margin_s": 0.5, "epochs": 20,
+    "learning_rate": 3e-3, "weight": 1.0, "clip_steps": CLIP_STEPS,
 }  # fmt: skip
 
 
@@ -173,15 +173,18 @@ def collect_clips(
     seed: int,
     *,
     clip_steps: int = CLIP_STEPS,
+    per_episode: int = 3,
     params: DriveParams = DriveParams(),  # noqa: B008 - frozen dataclass
     progress: bool = False,
 ) -> ClipSet:
     """Roll out scripted behaviour policies in ``env`` (a gymnasium env) and cut clips.
 
-    Each episode draws a policy: with probability 0.7 car following with a time gap in
-    [0.1, 2.5] s and a reaction delay of 0-8 steps, else a constant pedal in [-0.2, 1]. An
-    episode gives clips at steps 0, T, 2T, ...; a collision ends the episode and its last clip
-    is the T steps before it. Episodes shorter than T steps give none.
+    Each episode draws a policy: with probability 0.5 car following (IDM) with a time gap in
+    [0, 2.5] s and a reaction delay of 0-1.5 s, else a constant pedal in [0, 1]. An episode's
+    clips start at steps 0, T, 2T, ...; a collision ends the episode and its last clip is the T
+    steps before it. At most ``per_episode`` clips are kept from an episode (drawn, the
+    collision clip always kept), so that long safe episodes do not crowd out the short ones
+    that end in a collision. Episodes shorter than T steps give none.
     """
     rng = np.random.default_rng(seed)
     frames, actions, collisions, min_ttc, ids = [], [], [], [], []
@@ -195,9 +198,9 @@ def collect_clips(
         obs, info = env.reset(seed=int(rng.integers(2**31)))
         k = obs.shape[0]
         ep_frames, ep_actions, ep_crash, ep_ttc = list(obs), [], [], []
-        careful = rng.random() < 0.7
-        time_gap, delay = float(rng.uniform(0.1, 2.5)), int(rng.integers(0, 9))
-        constant = float(rng.uniform(-0.2, 1.0))
+        careful = rng.random() < 0.5
+        time_gap, delay = float(rng.uniform(0.0, 2.5)), int(rng.integers(0, 16))
+        constant = float(rng.uniform(0.0, 1.0))
         infos = [info]
         done = False
         while not done:
@@ -215,8 +218,12 @@ def collect_clips(
             infos.append(info)
         n = len(ep_actions)
         starts = list(range(0, n - clip_steps + 1, clip_steps))
-        if ep_crash and ep_crash[-1] and n >= clip_steps and (n - clip_steps) not in starts:
-            starts.append(n - clip_steps)
+        crash_clip = None
+        if ep_crash and ep_crash[-1] and n >= clip_steps:
+            crash_clip = n - clip_steps
+            starts = [st for st in starts if st != crash_clip]
+        starts = list(rng.permutation(starts)[: per_episode - (crash_clip is not None)])
+        starts = sorted(int(st) for st in starts + ([crash_clip] if crash_clip is not None else []))
         ep_frames = np.asarray(ep_frames)
         for s in starts:
             if len(ids) >= n_clips:
