@@ -29,8 +29,7 @@ Frames are stored once per session and indexed (a stack shares frames with its n
 Examples
 --------
 >>> demos = load_demonstrations("path/to/dataset")                        # doctest: +SKIP
->>> len(demos), demos.observations(slice(0, 4)).shape                     # doctest: +SKIP
-(1196, (4, 3, 45, 80))
+>>> obs = demos.observations(slice(0, 4))  # uint8 (4, 3, 45, 80)            # doctest: +SKIP
 """
 
 from __future__ import annotations

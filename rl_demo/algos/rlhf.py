@@ -144,6 +144,9 @@ class ClipSet:
         table_path = folder / "clips.tsv"
         if not table_path.exists():
             raise PreferenceError(table_path, "missing: pass a folder written by ClipSet.save")
+        for name in ("frames.npy", "actions.npy", "frame_stack.txt"):
+            if not (folder / name).is_file():
+                raise PreferenceError(folder / name, "missing: the clip set is incomplete")
         table = pd.read_csv(table_path, sep="\t", dtype={"clip": str})
         frames = np.load(folder / "frames.npy", allow_pickle=False)
         actions = np.load(folder / "actions.npy", allow_pickle=False)
@@ -162,8 +165,9 @@ def _idm_action(info: dict, time_gap_s: float, p: DriveParams) -> float:
     """Car following (IDM) on the gap and speeds in ``info``, as a pedal command."""
     v, gap, dv = info["speed"], max(info["gap_m"], 0.1), info["speed"] - info["lead_speed"]
     free = 1 - (v / p.desired_speed_mps) ** 4
-    s_star = p.min_gap_m + max(0.0, v * time_gap_s + v * dv / (2 * math.sqrt(2.0 * 2.5)))
-    accel = 2.0 * (free - (s_star / gap) ** 2)
+    brake_term = v * dv / (2 * math.sqrt(p.max_accel_mps2 * p.comfort_decel_mps2))
+    s_star = p.min_gap_m + max(0.0, v * time_gap_s + brake_term)
+    accel = p.max_accel_mps2 * (free - (s_star / gap) ** 2)
     return float(action_from_accel(max(accel, -p.max_decel_mps2), p))
 
 
