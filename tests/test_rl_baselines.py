@@ -469,12 +469,20 @@ def test_rlhf_on_braking_clips_then_td3(tmp_path):
 
 @pytest.mark.slow
 def test_bc_and_phil_build_from_a_dataset_root(tiny_root, braking_env):
+    from rl_demo.algos._build import demos_from_context
     from rl_demo.algos.bc import build_bc
     from rl_demo.algos.phil import build_phil
+    from rl_demo.envs import EmergencyBrakingEnv
+    from rl_demo.reward import RewardConfig
 
     config = _tiny_config(bc={"epochs": 2}, demos={"action_from": "speed"})
     model = build_bc(braking_env, config, seed=0, dataset=tiny_root)
     assert model.bc_history["n"] == 598
+    # the demos' rewards take the env's weights
+    env = EmergencyBrakingEnv(max_duration_s=5.0, reward=RewardConfig(delta=0.5))
+    half = demos_from_context({}, {"dataset": tiny_root}, env)
+    full = demos_from_context({}, {"dataset": tiny_root}, braking_env)
+    np.testing.assert_allclose(half.terms["gap"], 0.5 * full.terms["gap"], rtol=1e-6)
     model = build_phil(braking_env, _tiny_config(), seed=0, dataset=tiny_root)
     assert model.replay_buffer.n_demos == 598
     model.learn(80)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import torch as th
 from stable_baselines3 import TD3
+from stable_baselines3.common.vec_env import VecEnv
 
 from ..demos import Demonstrations, load_demonstrations
 
@@ -33,12 +34,32 @@ def make_td3(env, config: dict, seed: int, td3_class=None, **overrides):
     return cls(config.get("policy", "CnnPolicy"), env, seed=seed, **kwargs)
 
 
-def demos_from_context(config: dict, context: dict) -> Demonstrations:
-    """The demonstrations a builder was given (``demos``) or the dataset's (``dataset``)."""
+def env_reward_config(env):
+    """The :class:`~rl_demo.reward.RewardConfig` of a benchmark env (or a VecEnv of them)."""
+    try:
+        if isinstance(env, VecEnv):
+            cfg = env.get_attr("cfg", indices=[0])[0]
+        else:
+            cfg = getattr(getattr(env, "unwrapped", env), "cfg", None)
+    except AttributeError:
+        return None
+    return getattr(cfg, "reward", None)
+
+
+def demos_from_context(config: dict, context: dict, env=None) -> Demonstrations:
+    """The demonstrations a builder was given (``demos``) or the dataset's (``dataset``).
+
+    Read from a dataset, their rewards use the env's reward weights unless ``config["demos"]``
+    gives ``reward``.
+    """
     if context.get("demos") is not None:
         return context["demos"]
     if context.get("dataset") is not None:
-        return load_demonstrations(context["dataset"], **dict(config.get("demos", {})))
+        options = dict(config.get("demos", {}))
+        reward = env_reward_config(env) if env is not None else None
+        if reward is not None:
+            options.setdefault("reward", reward)
+        return load_demonstrations(context["dataset"], **options)
     raise ValueError(
         "this method needs human demonstrations: pass demos=Demonstrations or dataset=ROOT"
     )

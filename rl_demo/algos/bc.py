@@ -91,7 +91,7 @@ def build_bc(env, config: dict, seed: int, **context):
     See :mod:`rl_demo.algos._build` for the config and context keys; ``config["bc"]`` holds
     :func:`behaviour_clone`'s options. The cloning history is ``model.bc_history``.
     """
-    demos = demos_from_context(config, context)
+    demos = demos_from_context(config, context, env)
     model = make_td3(env, config, seed, context.get("td3_class"))
     options = {**BC_DEFAULTS, **dict(config.get("bc", {}))}
     model.bc_history = behaviour_clone(

@@ -292,7 +292,7 @@ def build_phil(env, config: dict, seed: int, **context):
     See :mod:`rl_demo.algos._build` for the config and context keys; ``config["phil"]``
     holds the buffer's ``alpha``, ``beta``, ``beta_final``, ``priority_eps``, ``demo_eps``.
     """
-    demos = demos_from_context(config, context)
+    demos = demos_from_context(config, context, env)
     options = {**PHIL_DEFAULTS, **dict(config.get("phil", {}))}
     beta_final = options.pop("beta_final")
     cls = phil_class(context.get("td3_class") or TD3)
