@@ -488,3 +488,21 @@ def test_bc_and_phil_build_from_a_dataset_root(tiny_root, braking_env):
     model.learn(80)
     with pytest.raises(ValueError, match="needs human demonstrations"):
         build_bc(braking_env, config, seed=0)
+
+
+@pytest.mark.slow
+def test_bc_beats_a_constant_guess_with_more_demonstrations(sim_root, braking_env):
+    """With three 90-s sessions to clone (2,700 transitions), the held-out session's MSE falls
+    below a constant guess (measured 0.88 of the variance; a regressor on the true gap and
+    speeds reaches 0.53 on this session: the ceiling)."""
+    from rl_demo.algos._build import make_td3
+    from rl_demo.algos.bc import actor_mse, behaviour_clone
+
+    demos = load_demonstrations(sim_root)
+    assert len(demos.sources) == 4
+    held = demos.subset(demos.episode == 3)
+    train = demos.subset(demos.episode != 3)
+    model = make_td3(braking_env, _tiny_config(), seed=1)
+    behaviour_clone(model, train, epochs=9, learning_rate=1e-3, batch_size=64, seed=0)
+    ratio = actor_mse(model, held) / float(np.var(held.actions))
+    assert ratio < 0.95, ratio
