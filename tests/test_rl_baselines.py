@@ -506,3 +506,27 @@ def test_bc_beats_a_constant_guess_with_more_demonstrations(sim_root, braking_en
     behaviour_clone(model, train, epochs=9, learning_rate=1e-3, batch_size=64, seed=0)
     ratio = actor_mse(model, held) / float(np.var(held.actions))
     assert ratio < 0.95, ratio
+
+
+def test_rlhf_from_a_saved_clip_set_and_a_csv_of_preferences(tmp_path, braking_env):
+    """The real-preference path: clips saved for people, their answers as a CSV, TD3 on top."""
+    from rl_demo.algos.rlhf import ClipSet, PreferenceRewardWrapper, build_rlhf, safer
+
+    folder = _synthetic_clips(12, 4).save(tmp_path / "clips")
+    clips = ClipSet.load(folder)
+    rng = np.random.default_rng(0)
+    left = rng.integers(0, 12, 30)
+    right = (left + rng.integers(1, 12, 30)) % 12
+    answers = [c.replace("_", "-") for c in safer(clips, left, right, 0.5)]
+    lines = [
+        f"{clips.ids[a]},{clips.ids[b]},{c}" for a, b, c in zip(left, right, answers, strict=True)
+    ]
+    csv = tmp_path / "answers.csv"
+    csv.write_text("left,right,choice\n" + "\n".join(lines) + "\n")
+    config = _tiny_config(rlhf={"epochs": 1, "weight": 0.5})
+    config["td3"] = {**config["td3"], "learning_starts": 10}
+    model = build_rlhf(braking_env, config, seed=0, clips=clips, preferences=csv)
+    assert model.rlhf_history["n_pairs"] == 30
+    assert isinstance(model.get_env(), PreferenceRewardWrapper)
+    model.learn(20)
+    assert model.num_timesteps == 20
