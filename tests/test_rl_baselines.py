@@ -530,3 +530,40 @@ def test_rlhf_from_a_saved_clip_set_and_a_csv_of_preferences(tmp_path, braking_e
     assert isinstance(model.get_env(), PreferenceRewardWrapper)
     model.learn(20)
     assert model.num_timesteps == 20
+
+
+def test_phil_critic_loss_uses_the_importance_weights(demos, braking_env):
+    """With every weight 0 but the first, the critic's gradient ignores the other samples'
+    rewards; with equal weights it does not; the new priorities are |TD error| + eps + bonus."""
+    import copy
+
+    import torch as th
+    from stable_baselines3.common.logger import configure
+
+    from rl_demo.algos.phil import build_phil
+
+    config = _tiny_config()
+    config["td3"] = {**config["td3"], "target_policy_noise": 0.0, "buffer_size": 100}
+    model = build_phil(braking_env, config, seed=0, demos=demos.subset(slice(0, 64)))
+    model.set_logger(configure(None, []))
+    buffer = model.replay_buffer
+    np.random.seed(0)
+    batch = buffer.sample(8)
+    critic0 = copy.deepcopy(model.critic.state_dict())
+
+    def critic_grads(weights, rewards):
+        model.critic.load_state_dict(critic0)
+        model._n_updates = 0  # no actor update on the first step (policy_delay 2)
+        fixed = batch._replace(weights=th.tensor(weights).reshape(-1, 1), rewards=rewards)
+        buffer.sample = lambda *a, **k: fixed
+        model.train(1, 8)
+        return th.cat([p.grad.flatten().clone() for p in model.critic.parameters()])
+
+    one = [1.0] + [0.0] * 7
+    other = batch.rewards.clone()
+    other[1:] += 50.0
+    g_a, g_b = critic_grads(one, batch.rewards), critic_grads(one, other)
+    assert th.allclose(g_a, g_b)
+    g_c, g_d = critic_grads([1.0] * 8, batch.rewards), critic_grads([1.0] * 8, other)
+    assert not th.allclose(g_c, g_d)
+    assert (buffer.priorities.reshape(-1)[batch.indices] >= buffer.demo_eps).all()
