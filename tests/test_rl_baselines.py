@@ -488,3 +488,82 @@ def test_bc_and_phil_build_from_a_dataset_root(tiny_root, braking_env):
     model.learn(80)
     with pytest.raises(ValueError, match="needs human demonstrations"):
         build_bc(braking_env, config, seed=0)
+
+
+@pytest.mark.slow
+def test_bc_beats_a_constant_guess_with_more_demonstrations(sim_root, braking_env):
+    """With three 90-s sessions to clone (2,700 transitions), the held-out session's MSE falls
+    below a constant guess (measured 0.88 of the variance; a regressor on the true gap and
+    speeds reaches 0.53 on this session: the ceiling)."""
+    from rl_demo.algos._build import make_td3
+    from rl_demo.algos.bc import actor_mse, behaviour_clone
+
+    demos = load_demonstrations(sim_root)
+    assert len(demos.sources) == 4
+    held = demos.subset(demos.episode == 3)
+    train = demos.subset(demos.episode != 3)
+    model = make_td3(braking_env, _tiny_config(), seed=1)
+    behaviour_clone(model, train, epochs=9, learning_rate=1e-3, batch_size=64, seed=0)
+    ratio = actor_mse(model, held) / float(np.var(held.actions))
+    assert ratio < 0.95, ratio
+
+
+def test_rlhf_from_a_saved_clip_set_and_a_csv_of_preferences(tmp_path, braking_env):
+    """The real-preference path: clips saved for people, their answers as a CSV, TD3 on top."""
+    from rl_demo.algos.rlhf import ClipSet, PreferenceRewardWrapper, build_rlhf, safer
+
+    folder = _synthetic_clips(12, 4).save(tmp_path / "clips")
+    clips = ClipSet.load(folder)
+    rng = np.random.default_rng(0)
+    left = rng.integers(0, 12, 30)
+    right = (left + rng.integers(1, 12, 30)) % 12
+    answers = [c.replace("_", "-") for c in safer(clips, left, right, 0.5)]
+    lines = [
+        f"{clips.ids[a]},{clips.ids[b]},{c}" for a, b, c in zip(left, right, answers, strict=True)
+    ]
+    csv = tmp_path / "answers.csv"
+    csv.write_text("left,right,choice\n" + "\n".join(lines) + "\n")
+    config = _tiny_config(rlhf={"epochs": 1, "weight": 0.5})
+    config["td3"] = {**config["td3"], "learning_starts": 10}
+    model = build_rlhf(braking_env, config, seed=0, clips=clips, preferences=csv)
+    assert model.rlhf_history["n_pairs"] == 30
+    assert isinstance(model.get_env(), PreferenceRewardWrapper)
+    model.learn(20)
+    assert model.num_timesteps == 20
+
+
+def test_phil_critic_loss_uses_the_importance_weights(demos, braking_env):
+    """With every weight 0 but the first, the critic's gradient ignores the other samples'
+    rewards; with equal weights it does not; the new priorities are |TD error| + eps + bonus."""
+    import copy
+
+    import torch as th
+    from stable_baselines3.common.logger import configure
+
+    from rl_demo.algos.phil import build_phil
+
+    config = _tiny_config()
+    config["td3"] = {**config["td3"], "target_policy_noise": 0.0, "buffer_size": 100}
+    model = build_phil(braking_env, config, seed=0, demos=demos.subset(slice(0, 64)))
+    model.set_logger(configure(None, []))
+    buffer = model.replay_buffer
+    np.random.seed(0)
+    batch = buffer.sample(8)
+    critic0 = copy.deepcopy(model.critic.state_dict())
+
+    def critic_grads(weights, rewards):
+        model.critic.load_state_dict(critic0)
+        model._n_updates = 0  # no actor update on the first step (policy_delay 2)
+        fixed = batch._replace(weights=th.tensor(weights).reshape(-1, 1), rewards=rewards)
+        buffer.sample = lambda *a, **k: fixed
+        model.train(1, 8)
+        return th.cat([p.grad.flatten().clone() for p in model.critic.parameters()])
+
+    one = [1.0] + [0.0] * 7
+    other = batch.rewards.clone()
+    other[1:] += 50.0
+    g_a, g_b = critic_grads(one, batch.rewards), critic_grads(one, other)
+    assert th.allclose(g_a, g_b)
+    g_c, g_d = critic_grads([1.0] * 8, batch.rewards), critic_grads([1.0] * 8, other)
+    assert not th.allclose(g_c, g_d)
+    assert (buffer.priorities.reshape(-1)[batch.indices] >= buffer.demo_eps).all()
