@@ -164,9 +164,10 @@ def test_ttc_target_formula():
     assert ttc_target_s(-1.0, 8.0, 4.0) == pytest.approx(0.0)
 
 
-def test_bad_map_is_refused():
+@pytest.mark.parametrize("env_id", [ENV_ID, TURN_ID])
+def test_bad_map_is_refused(env_id):
     with pytest.raises(ValueError, match="map must be one of"):
-        gym.make(ENV_ID, map="nowhere")
+        gym.make(env_id, map="nowhere")
 
 
 def _make_braking():
