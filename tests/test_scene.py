@@ -194,6 +194,29 @@ def test_row_path_classifies_the_ground_as_the_reference(renderer, braking_drive
     assert len({f.tobytes() for f in frames}) > len(frames) // 2  # real, varied frames
 
 
+def test_intersection_turn_takes_the_dataset_bend():
+    """The RL left turn's bend is the dataset's (one specification); its traffic is 3-5 m/s."""
+    from cogdata.scene import IntersectionParams, LeftTurnIntersection
+
+    p, q = DriveParams(), IntersectionParams()
+    world = LeftTurnIntersection(p, q, np.random.default_rng(3))
+    mid = (world.bend_start_s + world.bend_end_s) / 2
+    assert world.path.curvature_at(mid) == pytest.approx(1 / p.turn_radius_m, rel=0.02)
+    turn = world.path.heading_at(world.bend_end_s) - world.path.heading_at(0.0)
+    assert np.rad2deg(turn) == pytest.approx(p.turn_angle_deg, abs=2.0)
+    assert world.bend_start_s == q.approach_m and world.exit_s == world.bend_end_s + q.exit_m
+    # The route crosses the oncoming lane (centre y = lane width) inside the bend.
+    s_in, s_out = world.conflict_s
+    assert world.bend_start_s < s_in < s_out < world.bend_end_s
+    y = world.path.position(np.array([s_in, s_out]))[:, 1]
+    assert y[0] < p.lane_width_m < y[1]
+    speeds = [v for _, v in world.oncoming_initial + world.oncoming_schedule]
+    lo, hi = q.oncoming_speed_range_mps
+    assert len(world.oncoming_initial) >= 2 and all(lo <= v <= hi for v in speeds)
+    x = [x for x, _ in world.oncoming_initial]
+    assert np.all(np.diff(x) >= p.vehicle_length_m + p.min_gap_m)
+
+
 def test_lead_vehicle_grows_as_gap_shrinks(renderer):
     road = _straight_road()
     areas, heights = [], []

@@ -652,8 +652,9 @@ class LeftTurnIntersection:
     origin), turns left through the dataset's bend shape (``turn_radius_m``, ``turn_angle_deg``,
     ramps of ``curve_ramp_m``: :class:`LeftTurnWorld`'s bend) onto the crossing road, and
     succeeds at ``exit_m`` after the bend. The oncoming lane (west-bound, left of the ego's)
-    runs straight through the intersection; its vehicles (:attr:`oncoming_schedule`) keep
-    their speed and never yield, so the ego must accept a gap.
+    runs straight through the intersection; its vehicles (:attr:`oncoming_initial` at the
+    start, then :attr:`oncoming_schedule`) keep their speed (slowing only for the vehicle ahead,
+    in the environment) and never yield, so the ego must accept a gap.
 
     Parameters
     ----------
