@@ -223,6 +223,8 @@ def _cmd_erp(args: argparse.Namespace) -> int:
         task=args.task,
         spatial=not args.no_spatial,
         progress=not args.quiet,
+        component=args.component,
+        peak_polarity=args.peak_polarity,
     )
     for line in stats.get("_summary_lines", []):
         print(line)
@@ -239,7 +241,9 @@ def add_parsers(sub) -> None:
         "any event type with --event; gaze and artifact checks), average per subject and "
         "condition, test the two conditions (active vs passive, or two event types such as "
         "--conditions auditory,visual) with cluster permutation tests (per channel, "
-        "spatio-temporal, and paired at the group level), correlate P3 peak latency with "
+        "spatio-temporal, and paired at the group level), find each condition's peak of the "
+        "component in its window (the P3 by default; --component N1 --peak-window 0.07,0.15 "
+        "for an N1, found as the window's minimum), correlate its single-trial latency with "
         "reaction time, and write stats.json, trials.tsv, figures and provenance under "
         "derivatives/erp/. Steps without their data (gaze, reaction times) are skipped with "
         "one line each; stats.json lists what ran under 'steps'.",
@@ -273,10 +277,26 @@ def add_parsers(sub) -> None:
     p.add_argument("--n-jobs", type=bounded(int, 1, MAX_JOBS), default=1,
                    help=f"parallel permutation jobs, 1-{MAX_JOBS} (default 1)")  # fmt: skip
     p.add_argument(
+        "--peak-window",
         "--latency-window",
+        dest="latency_window",
         type=_floats,
         default=[0.25, 0.6],
-        help="P3 peak window, s, each in [-5, 5] (default 0.25,0.6)",
+        help="search window of the component's peak (and of the single-trial latencies), s, "
+        "each in [-5, 5] (default 0.25,0.6, the P3's)",
+    )
+    p.add_argument(
+        "--component",
+        default="P3",
+        help="name of the component in --peak-window, used in stats.json, the summary and the "
+        "figures, e.g. N1, P2, N400 (default P3)",
+    )
+    p.add_argument(
+        "--peak-polarity",
+        choices=("auto", "pos", "neg", "abs"),
+        default="auto",
+        help="the peak is the window's maximum (pos), minimum (neg) or largest magnitude "
+        "(abs); auto (default) takes it from --component: P... pos, N... neg, else abs",
     )
     p.add_argument(
         "--rt-bins",

@@ -341,3 +341,79 @@ def test_spatio_temporal_cluster_test_10000_permutations(epochs):
     result = erp_stats.cluster_test(epochs, spatial=True, n_permutations=10000, seed=0, n_jobs=2)
     assert result["n_permutations"] == 10000
     assert all(c["tmin_s"] >= 0.15 for c in result["clusters"] if c["p"] < 0.05)
+
+
+# ------------------------------------------------------- components other than the P3
+def _n1_p2_epochs(n: int = 60, seed: int = 3) -> tuple[mne.EpochsArray, np.ndarray]:
+    """Synthetic epochs with a known N1 (-5 uV at 80-130 ms, its latency rising with the
+    reaction time) and a larger P2 (+8 uV at 220 ms) on every channel, over 2 uV noise."""
+    names = ["Fz", "F3", "F4", "FCz", "C3", "Cz", "C4", "CP1", "CPz", "CP2", "P1", "Pz", "P2",
+             "O1", "Oz", "O2"]  # fmt: skip
+    info = mne.create_info(names, 250.0, "eeg")
+    info.set_montage("colin27_1020")
+    rng = np.random.default_rng(seed)
+    times = np.arange(-0.2, 0.5, 1 / 250.0)
+    rt = rng.uniform(0.3, 0.7, n)
+    n1_latency = 0.08 + 0.05 * (rt - 0.3) / 0.4
+    data = rng.normal(0, 2e-6, (n, len(names), len(times)))
+    gauss = lambda mu, sd: np.exp(-0.5 * ((times[None, :] - mu[:, None]) / sd) ** 2)  # noqa: E731
+    data += (-5e-6 * gauss(n1_latency, 0.015) + 8e-6 * gauss(np.full(n, 0.22), 0.025))[:, None]
+    metadata = pd.DataFrame({"subject": "01", "reaction_time": rt,
+                             "condition": np.where(np.arange(n) % 2, "a", "b")})  # fmt: skip
+    return mne.EpochsArray(data, info, tmin=-0.2, metadata=metadata, verbose=False), n1_latency
+
+
+def test_peak_polarity_from_the_component_name():
+    from analysis.erp.evoked import peak_polarity
+
+    assert [peak_polarity(c) for c in ("P3", "P300", "p2", "N1", "N400", "MMN", "ERN")] == [
+        "pos", "pos", "pos", "neg", "neg", "abs", "abs"]  # fmt: skip
+    assert peak_polarity("P3", "neg") == "neg"
+    with pytest.raises(ValueError, match="--peak-polarity"):
+        peak_polarity("P3", "down")
+
+
+def test_a_negative_component_is_found_as_the_windows_minimum(tmp_path):
+    """The N1 window 70-250 ms holds the N1 and a larger P2: the N1's peak is the minimum
+    (at its mean latency, 105 ms), the maximum would be the P2's (220 ms)."""
+    epochs, n1_latency = _n1_p2_epochs()
+    window = (0.07, 0.25)
+    evoked = epochs.average()
+    n1 = erp_stats._peak(evoked, "Cz", window, "neg")
+    assert abs(n1["latency_s"] - n1_latency.mean()) <= 0.015 and n1["amplitude_uv"] < -2
+    assert erp_stats._peak(evoked, "Cz", window, "pos")["latency_s"] == pytest.approx(
+        0.22, abs=0.01
+    )
+    stats, _ = erp_stats.erp_statistics(
+        epochs, condition_column="condition", conditions=("a", "b"), channels=("Cz",),
+        n_permutations=100, spatial=False, p3_window=(0.07, 0.16), component="N1",
+        extra_columns=(),
+    )  # fmt: skip
+    assert stats["component"] == {"name": "N1", "polarity": "neg", "window_s": [0.07, 0.16]}
+    for level in ("a", "b"):
+        assert stats["peaks"]["condition"][level]["Cz"]["amplitude_uv"] < -2
+    # single-trial latencies of the sign-flipped signal track the N1's true latency and the RT
+    assert stats["latency_rt"]["r"] > 0.5, stats["latency_rt"]
+    figs = erp_figures.erp_figures(
+        epochs, stats, condition_column="condition", conditions=("a", "b"), channels=("Cz",),
+        extra_columns=(),
+    )  # fmt: skip
+    titles = [ax.get_title() for ax in figs["topomaps"].axes]
+    assert any("N1 peak at" in t for t in titles) and not any("P3" in t for t in titles), titles
+    texts = [t.get_text() for t in figs["erp_Cz"].axes[0].texts]
+    assert any(t.startswith("N1 ") and "ms" in t for t in texts), texts
+    # a component without a sign: peaks by magnitude, no single-trial latency
+    stats, _ = erp_stats.erp_statistics(
+        epochs, condition_column="condition", conditions=("a", "b"), channels=("Cz",),
+        n_permutations=100, spatial=False, p3_window=(0.07, 0.16), component="MMN",
+        extra_columns=(),
+    )  # fmt: skip
+    assert stats["component"]["polarity"] == "abs"
+    assert "no sign" in stats["latency_rt"]["skipped"]
+    # the figures folder holds exactly the figures written last
+    out = tmp_path / "figures"
+    out.mkdir()
+    (out / "erp_stale.png").write_bytes(b"old")
+    paths = erp_figures.save_figures({"topomaps": figs["topomaps"]}, out, replace=True)
+    assert sorted(p.name for p in out.iterdir()) == ["topomaps.png"] == [paths["topomaps"].name]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]

@@ -21,7 +21,8 @@ Facts checked, each with its tolerance:
   at the fronto-central channels and positive at the parietal one) and the visual N1 (peak at
   130-230 ms, negative at the parieto-occipital channel, positive frontally), with
   ``cogreward erp --conditions auditory,visual`` selecting ``auditory/left`` and
-  ``auditory/right`` by tag.
+  ``auditory/right`` by tag and ``--component N1`` finding both N1s as the window's minimum
+  (auditory 70-130 ms, < -1 uV near FCz; visual 130-230 ms, < -3 uV near PO8).
 """
 
 from __future__ import annotations
@@ -232,15 +233,27 @@ def test_known_erp_peaks_after_cleaning(real_av_clean):
     assert uv(evoked, po8, i) < 0 < uv(evoked, fz, i)
 
 
-def test_erp_command_with_event_types_as_conditions(real_av_clean, capsys):
+def test_erp_command_with_event_types_as_conditions(real_av_clean, capfd):
+    """`cogreward erp --conditions auditory,visual --component N1`: the N1s found as the
+    window's minimum where they are known (auditory at the channel nearest FCz, 70-130 ms;
+    visual at the one nearest PO8, 130-230 ms); only this run's figures; nothing from MNE
+    under -q."""
+    from analysis.checks import nearest_standard_channels
     from cogreward.cli import main
 
     root = real_av_clean["rec"].root
+    fcz, po8 = nearest_standard_channels(real_av_clean["clean"].info, ("FCz", "PO8"))
+    figures = root / "derivatives" / "erp" / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    (figures / "erp_Cz.png").write_bytes(b"a figure of an earlier run")
     args = ["erp", str(root), "--conditions", "auditory,visual", "--n-permutations", "200",
-            "--no-spatial", "-q"]  # fmt: skip
+            "--no-spatial", "--component", "N1", "--peak-window", "0.07,0.23",
+            "--channels", f"{fcz},{po8}", "-q"]  # fmt: skip
     assert main(args) == 0
-    out = capsys.readouterr().out
+    out, err = capfd.readouterr()
     assert out.count("gaze check skipped") == 1 and out.count("latency vs reaction time") == 1
+    # MNE's log lines and permutation progress bars are silenced by -q
+    assert "stat_fun" not in out + err and "Permuting" not in err, (out, err)
     stats = json.loads((root / "derivatives" / "erp" / "stats.json").read_text())
     assert stats["conditions_from"] == "event types"
     assert stats["events"] == ["auditory", "visual"]
@@ -248,5 +261,13 @@ def test_erp_command_with_event_types_as_conditions(real_av_clean, capsys):
     assert stats["steps"]["latency_rt"].startswith("skipped")
     assert stats["steps"]["cluster_test"] == "ran"
     assert stats["cluster_test"]["n_trials"]["auditory"] >= 12
-    for name in stats["figures"].values():
-        assert (root / "derivatives" / "erp" / name).is_file()
+    assert stats["component"] == {"name": "N1", "polarity": "neg", "window_s": [0.07, 0.23]}
+    auditory = stats["peaks"]["condition"]["auditory"][fcz]
+    visual = stats["peaks"]["condition"]["visual"][po8]
+    print(f"N1 peaks: auditory {fcz} {auditory}, visual {po8} {visual}")
+    assert 0.07 < auditory["latency_s"] <= 0.13 and auditory["amplitude_uv"] < -1.0
+    assert 0.13 <= visual["latency_s"] <= 0.23 and visual["amplitude_uv"] < -3.0
+    assert f"N1 peak (auditory): {fcz}" in out
+    written = sorted(p.name for p in figures.iterdir())
+    assert written == sorted(Path(n).name for n in stats["figures"].values()), written
+    assert "erp_Cz.png" not in written

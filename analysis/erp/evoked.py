@@ -1,5 +1,5 @@
 """Selecting trials and averaging: per-subject and grand-average ERPs per level of a
-metadata column, the peak of an average, and the P3 channels and window."""
+metadata column, the peak of an average (of either polarity), and the P3 channels and window."""
 
 from __future__ import annotations
 
@@ -13,6 +13,37 @@ import pandas as pd
 P3_CHANNELS = ("Cz", "CP1", "CPz", "CP2", "P1", "Pz", "P2")
 #: The P3 search window (s after onset).
 P3_WINDOW_S = (0.25, 0.6)
+#: How a peak is found in its window: the largest value (``pos``, a P1/P2/P3), the most
+#: negative one (``neg``, an N1/N2/N400) or the largest magnitude (``abs``).
+PEAK_POLARITIES = ("pos", "neg", "abs")
+
+
+def peak_polarity(component: str, polarity: str | None = "auto") -> str:
+    """The polarity of ``component``'s peak: ``polarity`` when given (pos, neg, abs), else
+    from the name as ERP components are named: P... (P1, P300) positive, N... (N1, N400)
+    negative, anything else (MMN, ERN, a name of the user's own) ``abs``."""
+    if polarity not in (None, "auto"):
+        if polarity not in PEAK_POLARITIES:
+            raise ValueError(
+                f"--peak-polarity {polarity!r}: choose one of {', '.join(PEAK_POLARITIES)} "
+                "(or auto, from the component's name)"
+            )
+        return polarity
+    name = str(component).strip().upper()
+    if len(name) > 1 and name[0] in "PN" and name[1].isdigit():
+        return "pos" if name[0] == "P" else "neg"
+    return "abs"
+
+
+def peak_index(data: np.ndarray, polarity: str = "pos") -> np.ndarray:
+    """Index of the peak along the last axis: maximum, minimum or largest magnitude."""
+    if polarity == "pos":
+        return np.argmax(data, axis=-1)
+    if polarity == "neg":
+        return np.argmin(data, axis=-1)
+    if polarity == "abs":
+        return np.argmax(np.abs(data), axis=-1)
+    raise ValueError(f"peak polarity {polarity!r}: choose one of {', '.join(PEAK_POLARITIES)}")
 
 
 # -- selecting trials --------------------------------------------------------------------------
@@ -165,8 +196,11 @@ def grand_average_by(
     return out
 
 
-def _peak(evoked: mne.Evoked, channel: str, window: tuple[float, float]) -> dict:
-    data = evoked.copy().pick([channel]).crop(*window).data[0]
-    times = evoked.copy().crop(*window).times
-    i = int(np.argmax(data))
-    return {"latency_s": float(times[i]), "amplitude_uv": float(data[i] * 1e6)}
+def _peak(
+    evoked: mne.Evoked, channel: str, window: tuple[float, float], polarity: str = "pos"
+) -> dict:
+    """Latency (s) and amplitude (uV) of the peak of ``polarity`` at ``channel`` in ``window``."""
+    seg = evoked.copy().pick([channel]).crop(*window)
+    data = seg.data[0]
+    i = int(peak_index(data, polarity))
+    return {"latency_s": float(seg.times[i]), "amplitude_uv": float(data[i] * 1e6)}

@@ -4,8 +4,9 @@
   per-subject averages, with a +-1 SEM band over subjects when there are several), the
   significant clusters of a :func:`~analysis.erp.clusters.cluster_test` shaded grey;
 * :func:`plot_subject_erps`: every subject's average per condition at a few channels;
-* :func:`plot_topomaps`: scalp maps at each condition's P3 peak;
-* :func:`plot_latency_rt`: single-trial P3 latency vs reaction time with the least-squares line;
+* :func:`plot_topomaps`: scalp maps at each condition's peak of the component (the P3 by
+  default; an N1, found as the window's minimum, with ``component="N1"``);
+* :func:`plot_latency_rt`: single-trial latency vs reaction time with the least-squares line;
 * :func:`plot_drop_reasons`: kept and dropped trials by reason;
 * :func:`erp_figures` makes them all from epochs and the ``stats.json`` dict;
   :func:`save_figures` writes PNGs atomically.
@@ -23,7 +24,7 @@ import mne
 import numpy as np
 from matplotlib.figure import Figure
 
-from .evoked import P3_WINDOW_S, evoked_by, grand_average_by
+from .evoked import P3_WINDOW_S, evoked_by, grand_average_by, peak_index, peak_polarity
 
 #: Line colours of the conditions, in order (colour-blind-safe Okabe-Ito).
 COLORS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9")
@@ -54,8 +55,12 @@ def plot_erp(
     subject_column: str | None = "subject",
     clusters: Sequence[Mapping] | None = None,
     title: str | None = None,
+    peaks: Mapping[str, Mapping] | None = None,
+    component: str | None = None,
+    window: tuple[float, float] | None = None,
 ) -> Figure:
-    """Grand-average ERP at ``channel``, one line per condition, significant clusters in grey.
+    """Grand-average ERP at ``channel``, one line per condition, significant clusters in grey,
+    the component's search window hatched and each condition's peak marked.
 
     Parameters
     ----------
@@ -75,6 +80,11 @@ def plot_erp(
         spatio-temporal clusters containing it) are shaded grey.
     title : str | None
         Axes title; None for a default naming the channel.
+    peaks : mapping | None
+        ``{condition: {"latency_s", "amplitude_uv"}}`` at ``channel`` (``stats["peaks"]``):
+        each is marked with its latency and amplitude.
+    component, window : str | None, (float, float) | None
+        Name and search window (s) of the component, drawn as a hatched band.
 
     Returns
     -------
@@ -91,11 +101,22 @@ def plot_erp(
     windows = _significant_windows(clusters, channel)
     for i, (t0, t1) in enumerate(windows):
         ax.axvspan(t0, t1, color="0.85", zorder=0, label="significant cluster" if i == 0 else None)
+    if window is not None:
+        ax.axvspan(*window, facecolor="none", edgecolor="0.6", hatch="//", lw=0, zorder=0,
+                   label=f"{component or 'peak'} window")  # fmt: skip
     for i, (level, evoked) in enumerate(grand.items()):
         color = COLORS[i % len(COLORS)]
         times = evoked.times
         y = evoked.copy().pick([channel]).data[0] * 1e6
         ax.plot(times, y, color=color, lw=2, label=evoked.comment)
+        peak = (peaks or {}).get(level)
+        if peak:
+            t, a = float(peak["latency_s"]), float(peak["amplitude_uv"])
+            ax.plot([t], [a], "o", color=color, ms=5, mec="k", mew=0.6)
+            ax.annotate(f"{component or 'peak'} {t * 1e3:.0f} ms, {a:.1f} µV", (t, a),
+                        xytext=(6, 4 if a >= 0 else -10), textcoords="offset points",
+                        fontsize=7, color=color, zorder=5,
+                        bbox={"fc": "white", "ec": "none", "alpha": 0.8, "pad": 1})  # fmt: skip
         subjects = per_subject[level]
         if len(subjects) > 1:
             stack = np.array([e.copy().pick([channel]).data[0] * 1e6 for e in subjects.values()])
@@ -156,15 +177,23 @@ def plot_topomaps(
     channel: str = "Pz",
     window: tuple[float, float] = P3_WINDOW_S,
     times: Mapping[str, float] | None = None,
+    component: str = "P3",
+    polarity: str | None = "auto",
 ) -> Figure:
-    """Scalp maps of the grand average at each condition's P3 peak, on one colour scale.
+    """Scalp maps of the grand average at each condition's peak of ``component``, on one
+    colour scale.
 
     Parameters
     ----------
     channel : str
-        Channel whose largest value in ``window`` (s) defines each condition's peak time.
+        Channel whose peak in ``window`` (s) defines each condition's peak time.
     times : mapping | None
         ``{condition: time (s)}`` to override the peak times.
+    component : str
+        Name of the component (titles).
+    polarity : str | None
+        ``pos`` (the window's maximum), ``neg`` (minimum) or ``abs``; ``auto`` from the
+        component's name (:func:`~analysis.erp.evoked.peak_polarity`).
 
     The other parameters are those of :func:`plot_erp`.
     """
@@ -173,13 +202,14 @@ def plot_topomaps(
     )
     fig = _figure(3.0 * len(grand) + 0.8, 3.4)
     axes = fig.subplots(1, len(grand) + 1, width_ratios=[1] * len(grand) + [0.08], squeeze=False)[0]
+    polarity = peak_polarity(component, polarity)
     peak_times = {}
     for level, ev in grand.items():
         if times and level in times:
             peak_times[level] = float(times[level])
         else:
             seg = ev.copy().pick([channel]).crop(*window)
-            peak_times[level] = float(seg.times[int(np.argmax(seg.data[0]))])
+            peak_times[level] = float(seg.times[int(peak_index(seg.data[0], polarity))])
     maps = {
         lv: ev.copy().pick("eeg").crop(peak_times[lv], peak_times[lv], include_tmax=True)
         for lv, ev in grand.items()
@@ -191,8 +221,8 @@ def plot_topomaps(
             m.data[:, 0] * 1e6, m.info, axes=ax, show=False, vlim=(-vmax, vmax), cmap="RdBu_r",
             contours=6,
         )  # fmt: skip
-        ax.set_title(f"{grand[level].comment}\nP3 peak at {peak_times[level] * 1e3:.0f} ms "
-                     f"({channel})", fontsize=8)  # fmt: skip
+        ax.set_title(f"{grand[level].comment}\n{component} peak at "
+                     f"{peak_times[level] * 1e3:.0f} ms ({channel})", fontsize=8)  # fmt: skip
     if im is not None:
         cbar = fig.colorbar(im, cax=axes[-1])
         cbar.set_label("µV")
@@ -338,12 +368,20 @@ def erp_figures(
         night), ``erp_subjects``, ``topomaps``, ``latency_rt`` and ``drop_reasons``.
     """
     clusters = stats.get("cluster_test", {}).get("clusters", [])
+    comp = stats.get("component") or {}
+    component = comp.get("name", "P3")
+    polarity = comp.get("polarity", "auto")
+    window = tuple(comp.get("window_s") or stats.get("parameters", {}).get("p3_window_s")
+                   or P3_WINDOW_S)  # fmt: skip
+    peaks = stats.get("peaks", {}).get(condition_column, {})
     figs = {}
     for ch in channels:
         figs[f"erp_{ch}"] = plot_erp(
             epochs, channel=ch, condition_column=condition_column, conditions=conditions,
             subject_column=subject_column, clusters=clusters,
             title=f"Grand-average ERP at {ch}: {' vs '.join(conditions)}",
+            peaks={lv: by_ch[ch] for lv, by_ch in peaks.items() if ch in by_ch},
+            component=component, window=window,
         )  # fmt: skip
     md = epochs.metadata
     for column in extra_columns:
@@ -360,28 +398,47 @@ def erp_figures(
     )  # fmt: skip
     figs["topomaps"] = plot_topomaps(
         epochs, condition_column=condition_column, conditions=conditions,
-        subject_column=subject_column, channel=channels[-1],
+        subject_column=subject_column, channel=channels[-1], window=window,
+        component=component, polarity=polarity,
     )  # fmt: skip
     if trials is not None and "p3_latency_s" in trials:
         lat = stats.get("latency_rt", {})
         how = {"fractional_area": "50 % area", "woody": "Woody", "peak": "peak"}
         method = how.get(lat.get("method"), lat.get("method", ""))
-        label = f"P3 latency, {method} (ms)" if method else "P3 latency (ms)"
+        label = f"{component} latency" + (f", {method}" if method else "") + " (ms)"
         figs["latency_rt"] = plot_latency_rt(
             trials[rt_column].to_numpy(float), trials["p3_latency_s"].to_numpy(float),
             result=lat, subject=trials[subject_column].astype(str), latency_label=label,
             binned=stats.get("latency_rt_binned"),
+            title=f"Single-trial {component} latency vs reaction time",
         )  # fmt: skip
     if "n_trials" in stats:
         figs["drop_reasons"] = plot_drop_reasons(stats["n_trials"])
     return figs
 
 
-def save_figures(figures: Mapping[str, Figure], out_dir: str | Path, *, dpi: int = 150) -> dict:
-    """Write each figure as ``<out_dir>/<name>.png``, atomically; return ``{name: path}``."""
-    from cogdata.io import atomic_path
+def save_figures(
+    figures: Mapping[str, Figure], out_dir: str | Path, *, dpi: int = 150, replace: bool = False
+) -> dict:
+    """Write each figure as ``<out_dir>/<name>.png``, atomically; return ``{name: path}``.
+
+    With ``replace`` the folder is written anew beside ``out_dir`` and moved onto it in one
+    rename, so that it holds exactly these figures: none is left from an earlier run (whose
+    figures may have other names: other channels, conditions or columns).
+    """
+    import os
+
+    from cogdata.io import atomic_dir, atomic_path
 
     out_dir = Path(out_dir)
+    if replace:
+        with atomic_dir(out_dir, overwrite=True) as tmp:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o777 & ~umask)  # a plain mkdir's permissions, not mkdtemp's 0700
+            for name, fig in figures.items():
+                fig.savefig(tmp / f"{name}.png", format="png", dpi=dpi)
+        return {name: out_dir / f"{name}.png" for name in figures}
     paths = {}
     for name, fig in figures.items():
         path = out_dir / f"{name}.png"

@@ -1,12 +1,15 @@
 """What the ``erp`` and ``labels`` commands share: the output folder ``derivatives/erp``, its
 dataset description, the input files of the provenance, the simulator's truth and the trial
-counts of ``stats.json`` and ``labels.json``.
+counts of ``stats.json`` and ``labels.json``, and the ``-q`` silence of MNE.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
+import mne
 import pandas as pd
 
 from cogdata import io as cio
@@ -98,3 +101,14 @@ def without_kept_trials(counts: pd.DataFrame) -> list[str]:
     """Subjects all of whose trials were dropped (a line in the summary names each)."""
     per_subject = counts.drop(index="total")
     return sorted(str(s) for s in per_subject.index[per_subject["kept"] == 0])
+
+
+@contextmanager
+def quiet_mne(quiet: bool) -> Iterator[None]:
+    """Under ``-q``: MNE's logger at ERROR for the block, which also turns its progress bars
+    off (:class:`mne.utils.ProgressBar` is disabled above the INFO level)."""
+    if not quiet:
+        yield
+        return
+    with mne.utils.use_log_level("error"):
+        yield

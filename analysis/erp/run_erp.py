@@ -19,7 +19,15 @@ from cogdata.safety import check_writable, output_lock
 
 from ..checks import check_number
 from . import epochs as ep_mod
-from .outputs import TRIAL_KEYS, epoch_inputs, out_dir, trial_counts, write_description
+from .evoked import peak_polarity as resolve_polarity
+from .outputs import (
+    TRIAL_KEYS,
+    epoch_inputs,
+    out_dir,
+    quiet_mne,
+    trial_counts,
+    write_description,
+)
 
 #: Allowed range of the permutation count (MNE builds the permutations in memory).
 N_PERMUTATIONS = (100, 100_000)
@@ -59,6 +67,8 @@ def run_erp(
     task: str | None = None,
     spatial: bool = True,
     progress: bool = False,
+    component: str = "P3",
+    peak_polarity: str | None = "auto",
 ) -> dict:
     """Epoch, test and plot; write ``derivatives/erp/`` (stats.json, trials.tsv, figures/,
     provenance.json). Returns the stats dict (plus ``_summary_lines`` for the console).
@@ -76,6 +86,13 @@ def run_erp(
     or the channels nearest to their standard positions in another montage. Without gaze
     streams the gaze check is skipped, without reaction times the latency-RT step; each with
     one line, and ``stats["steps"]`` records what ran.
+
+    ``component`` names what ``latency_window`` holds (``"P3"`` by default, ``"N1"`` for an
+    auditory N1 in 0.07-0.15 s); ``peak_polarity`` (``pos``, ``neg``, ``abs`` or ``auto``,
+    from the name: P... positive, N... negative) says whether its peak is the window's
+    maximum, minimum or largest magnitude. Both appear in ``stats.json`` (``component``),
+    the peaks and the figures. ``derivatives/erp/figures/`` holds exactly this run's figures.
+    Without ``progress`` (``-q``) MNE's log lines and progress bars are silenced too.
     """
     started = time.perf_counter()
     root = Path(root)
@@ -91,18 +108,24 @@ def run_erp(
     for value in latency_window:
         check_number("--latency-window", value, low=-5.0, high=5.0, hint=" (s)")
     check_number("--rt-bins", rt_bins, low=2, high=50, integer=True)
+    component = str(component).strip()
+    if not component or len(component) > 32 or not component.isprintable():
+        raise ValueError(f"--component {component!r}: give a short name such as P3 or N1")
+    polarity = resolve_polarity(component, peak_polarity)
     dest = out_dir(root)
     check_writable(dest, option="derivatives/erp")
-    with output_lock(dest / "stats.json", what="`cogreward erp`"):
+    with output_lock(dest / "stats.json", what="`cogreward erp`"), quiet_mne(not progress):
         return _run_erp(
             root, params, channels, condition_column, conditions, n_permutations, seed, n_jobs,
-            latency_window, rt_bins, subjects, task, spatial, progress, started,
+            latency_window, rt_bins, subjects, task, spatial, progress, started, component,
+            polarity,
         )  # fmt: skip
 
 
 def _run_erp(
     root, params, channels, condition_column, conditions, n_permutations, seed, n_jobs,
-    latency_window, rt_bins, subjects, task, spatial, progress, started,
+    latency_window, rt_bins, subjects, task, spatial, progress, started, component="P3",
+    polarity="pos",
 ) -> dict:  # fmt: skip
     import matplotlib.pyplot as plt
 
@@ -201,7 +224,8 @@ def _run_erp(
         epochs, condition_column=condition_column, conditions=tuple(conditions),
         channels=tuple(channels), n_permutations=n_permutations, seed=seed, spatial=spatial,
         p3_window=tuple(latency_window), n_trials=n_trials, n_jobs=n_jobs,
-        extra_columns=tuple(extra), n_rt_bins=rt_bins,
+        extra_columns=tuple(extra), n_rt_bins=rt_bins, component=component, polarity=polarity,
+        verbose=None if progress else "error",
     )  # fmt: skip
     # the per-trial table: every trial (kept or dropped, with the reason), with the latencies
     lat_cols = [c for c in table.columns if c == "p3_latency_s" or c.startswith("mean_uv_")]
@@ -216,7 +240,7 @@ def _run_erp(
     )  # fmt: skip
     dest = out_dir(root)
     write_description(root)
-    fig_paths = save_figures(figures, dest / "figures")
+    fig_paths = save_figures(figures, dest / "figures", replace=True)
     for fig in figures.values():
         plt.close(fig)
     stats["figures"] = {k: str(Path(v).relative_to(dest)) for k, v in fig_paths.items()}
@@ -243,6 +267,7 @@ def _run_erp(
             "conditions": list(conditions), "conditions_from": conditions_from,
             "n_permutations": n_permutations, "latency_window": list(latency_window),
             "rt_bins": rt_bins, "spatial": spatial, "n_jobs": n_jobs,
+            "component": component, "peak_polarity": polarity,
         },
         seed=seed,
         root=root,
@@ -278,16 +303,27 @@ def _summary_lines(stats: Mapping, dest: Path) -> list[str]:
             for c in sig
         )
     )
+    component = stats.get("component", {}).get("name", "P3")
+    for level, by_channel in (
+        stats.get("peaks", {}).get(stats.get("parameters", {}).get("condition_column"), {}).items()
+    ):
+        lines.append(
+            f"{component} peak ({level}): "
+            + ", ".join(
+                f"{ch} {p['latency_s'] * 1e3:.0f} ms {p['amplitude_uv']:.2f} uV"
+                for ch, p in by_channel.items()
+            )  # fmt: skip
+        )
     lat = stats.get("latency_rt", {})
     if lat.get("r") is not None:
         lines.append(
-            f"P3 latency vs RT ({lat.get('level')}): r={lat['r']:.3f}, p={lat['p']:.2g}, "
+            f"{component} latency vs RT ({lat.get('level')}): r={lat['r']:.3f}, p={lat['p']:.2g}, "
             f"n={lat['n']}"
         )
     binned = stats.get("latency_rt_binned", {})
     if binned.get("slope") is not None:
         lines.append(
-            f"P3 latency vs RT, {binned['n_bins']} RT bins per subject: slope "
+            f"{component} latency vs RT, {binned['n_bins']} RT bins per subject: slope "
             f"{binned['slope']:.3f} s/s, r={binned['r']:.3f}, n={binned['n']} bins"
         )
     figs = stats.get("figures", {})

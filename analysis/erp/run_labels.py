@@ -31,6 +31,7 @@ from .outputs import (
     TRIAL_KEYS,
     epoch_inputs,
     out_dir,
+    quiet_mne,
     simulation_truth,
     trial_counts,
     write_description,
@@ -86,7 +87,10 @@ def run_labels(
     rule = lab.check_rule(rule or {})
     conditions = check_conditions(conditions)
     check_writable(out_dir(root), option="derivatives/erp")
-    with output_lock(out_dir(root) / "labels.tsv", what="`cogreward labels`"):
+    with (
+        output_lock(out_dir(root) / "labels.tsv", what="`cogreward labels`"),
+        quiet_mne(not progress),
+    ):
         return _run_labels(root, params, rule, subjects, task, conditions, progress, started)
 
 

@@ -36,11 +36,13 @@ from .clusters import cluster_test, paired_cluster_test, ttest_ind_pooled
 from .evoked import (
     P3_CHANNELS,
     P3_WINDOW_S,
+    PEAK_POLARITIES,
     _check_channels,
     _metadata,
     _peak,
     evoked_by,
     grand_average_by,
+    peak_polarity,
 )
 from .latency import (
     LATENCY_METHODS,
@@ -54,6 +56,7 @@ __all__ = [
     "LATENCY_METHODS",
     "P3_CHANNELS",
     "P3_WINDOW_S",
+    "PEAK_POLARITIES",
     "SPATIAL_FILTERS",
     "cluster_test",
     "drop_log_counts",
@@ -64,6 +67,7 @@ __all__ = [
     "latency_rt_binned",
     "paired_cluster_test",
     "peak_latencies",
+    "peak_polarity",
     "trial_table",
     "ttest_ind_pooled",
     "write_stats",
@@ -162,6 +166,8 @@ def erp_statistics(
     n_trials: Mapping[str, int] | None = None,
     n_jobs: int | None = 1,
     verbose: bool | str | int | None = None,
+    component: str = "P3",
+    polarity: str | None = "auto",
 ) -> tuple[dict, pd.DataFrame]:
     """All ERP statistics of the issue, as the ``stats.json`` dict and the per-trial table.
 
@@ -181,6 +187,16 @@ def erp_statistics(
         columns absent from the metadata are skipped.
     n_rt_bins : int
         RT quantile bins per subject of :func:`latency_rt_binned`.
+    component : str
+        Name of the component sought in ``p3_window`` (default ``"P3"``; ``"N1"`` for an
+        auditory N1 in 70-150 ms, ...): it names the peaks in ``stats.json`` and the figures.
+    polarity : str | None
+        ``"pos"``, ``"neg"`` or ``"abs"``: the grand-average peaks are the window's maximum,
+        minimum or largest magnitude; ``"auto"`` (default) takes it from ``component``
+        (:func:`~analysis.erp.evoked.peak_polarity`: P... positive, N... negative). The
+        single-trial latencies of the latency-RT step are those of the signal times the sign
+        of the polarity; with ``"abs"`` that step is skipped (a latency needs a signed
+        component).
 
     The other parameters are those of :func:`cluster_test` and :func:`latency_rt`.
 
@@ -196,6 +212,7 @@ def erp_statistics(
         :func:`trial_table` with the single-trial latencies.
     """
     latency_kwargs = {"window": p3_window, **dict(latency_kwargs or {})}
+    polarity = peak_polarity(component, polarity)
     md_all = _metadata(epochs, [])
     rt_values = pd.to_numeric(md_all[rt_column], errors="coerce") if rt_column in md_all else None
     no_rt = None
@@ -203,6 +220,11 @@ def erp_statistics(
         no_rt = f"no {rt_column!r} column in the events (no reaction times)"
     elif not rt_values.notna().any():
         no_rt = f"no trial has a {rt_column!r} value (no reaction times)"
+    elif polarity == "abs":
+        no_rt = (
+            f"the {component} peak has no sign (polarity abs): single-trial latencies need "
+            "a signed component (--peak-polarity pos or neg)"
+        )
     common = dict(
         condition_column=condition_column,
         conditions=conditions,
@@ -235,14 +257,16 @@ def erp_statistics(
         cluster["spatial"] = {k: v for k, v in tests[1].items() if k != "clusters"}
     paired = paired_cluster_test(epochs, channels=channels, subject_column=subject_column, **common)
     if no_rt is None:
-        latencies, signal = peak_latencies(epochs, return_signal=True, **latency_kwargs)
+        # a negative component's latencies are those of the sign-flipped signal
+        signed = epochs if polarity == "pos" else epochs.copy().apply_function(np.negative)
+        latencies, signal = peak_latencies(signed, return_signal=True, **latency_kwargs)
         binned = latency_rt_binned(
-            epochs, signal=signal, n_bins=n_rt_bins, rt_column=rt_column,
+            signed, signal=signal, n_bins=n_rt_bins, rt_column=rt_column,
             subject_column=subject_column, window=latency_kwargs["window"],
             fraction=latency_kwargs.get("fraction", 0.5),
         )  # fmt: skip
         lat = latency_rt(
-            epochs, latencies=latencies, rt_column=rt_column, subject_column=subject_column,
+            signed, latencies=latencies, rt_column=rt_column, subject_column=subject_column,
             n_permutations=n_permutations, seed=seed, **latency_kwargs,
         )  # fmt: skip
         latency_record = {**lat["pooled"], "subject_mean": lat["subject_mean"], **lat["method"]}
@@ -259,7 +283,8 @@ def erp_statistics(
             continue
         grand = grand_average_by(epochs, column, subject_column=subject_column)
         peaks[column] = {
-            level: {ch: _peak(ev, ch, p3_window) for ch in channels} for level, ev in grand.items()
+            level: {ch: _peak(ev, ch, p3_window, polarity) for ch in channels}
+            for level, ev in grand.items()
         }
     counts = dict(n_trials) if n_trials is not None else drop_log_counts(epochs)
     counts.setdefault("kept", len(epochs))
@@ -270,6 +295,11 @@ def erp_statistics(
         "latency_rt": latency_record,
         "latency_rt_binned": binned,
         "peaks": peaks,
+        "component": {
+            "name": str(component),
+            "polarity": polarity,
+            "window_s": [float(v) for v in p3_window],
+        },  # fmt: skip
         "n_trials": counts,
         "n_subjects": len(subjects),
         "subjects": subjects,
@@ -282,6 +312,8 @@ def erp_statistics(
             "n_permutations": int(n_permutations),
             "seed": int(seed),
             "p3_window_s": list(p3_window),
+            "component": str(component),
+            "peak_polarity": polarity,
             "sfreq_hz": float(epochs.info["sfreq"]),
             "epoch_tmin_s": float(epochs.tmin),
             "epoch_tmax_s": float(epochs.tmax),
