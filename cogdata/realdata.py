@@ -52,6 +52,12 @@ class RealRecording:
         Licence of the files.
     description : str
         What the recording is.
+    manufacturer : str
+        The EEG system's maker, for the BIDS sidecar (mne-bids would name the maker of the
+        format written, BrainVision's, instead).
+    authors, references : tuple of str
+        Who made the recording, where it is described (``Authors`` and ``ReferencesAndLinks``
+        of the dataset description).
     """
 
     name: str
@@ -62,6 +68,9 @@ class RealRecording:
     members: dict[str, tuple[str, str]] = field(default_factory=dict)
     licence: str = ""
     description: str = ""
+    manufacturer: str = "n/a"
+    authors: tuple[str, ...] = ()
+    references: tuple[str, ...] = ()
 
 
 #: MNE-Python's ``test_raw.fif`` (a 24-s crop of the MNE "sample" recording: 60 EEG channels,
@@ -85,6 +94,12 @@ MNE_SAMPLE_AV = RealRecording(
     },
     licence="BSD-3-Clause (MNE-Python test data; eeglabio is BSD-3-Clause)",
     description="MNE sample auditory/visual recording, 24 s crop, 60 EEG + 1 EOG, 600.6 Hz",
+    manufacturer="Elekta Neuromag",  # a Vectorview MEG system with its 60-channel EEG (MGH)
+    authors=("The MNE-Python contributors",),
+    references=(
+        "Gramfort et al. (2013), MEG and EEG data analysis with MNE-Python, Front. Neurosci. "
+        "7:267, doi:10.3389/fnins.2013.00267 (the MNE sample dataset)",
+    ),
 )
 
 RECORDINGS: tuple[RealRecording, ...] = (MNE_SAMPLE_AV,)
@@ -239,6 +254,17 @@ def write_bids(rec: RealRecording, root: Path, *, folder: Path | None = None) ->
     mne_bids.write_raw_bids(
         raw, bids_path, events=events, event_id=event_id, format="BrainVision",
         allow_preload=True, overwrite=True, verbose="error",
+    )  # fmt: skip
+    # what mne-bids cannot know: the system that recorded it (it names BrainVision's maker,
+    # the format written) and what the dataset is
+    mne_bids.update_sidecar_json(
+        bids_path.copy().update(extension=".json"), {"Manufacturer": rec.manufacturer},
+        verbose="error",
+    )  # fmt: skip
+    mne_bids.make_dataset_description(
+        path=root, name=rec.description, data_license=rec.licence.split(" ")[0],
+        authors=list(rec.authors) or None, references_and_links=list(rec.references),
+        overwrite=True, verbose="error",
     )  # fmt: skip
     return Path(root)
 

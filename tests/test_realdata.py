@@ -84,6 +84,11 @@ def test_real_recording_is_valid_plain_bids(real_av_root, capsys):
     assert any("missing required column(s) trial" in p for p in study), study
     assert any("'auditory/right'; allowed: brake_onset" in p for p in study), study
     assert any("has no gaze stream" in p for p in study), study
+    # the sidecar names the system that recorded it, not the maker of the format written
+    sidecar = json.loads(next(real_av_root.rglob("*_eeg.json")).read_text())
+    assert sidecar["Manufacturer"] == "Elekta Neuromag" and sidecar["PowerLineFrequency"] == 60
+    description = json.loads((real_av_root / "dataset_description.json").read_text())
+    assert description["License"] == "BSD-3-Clause" and description["ReferencesAndLinks"]
 
 
 def test_real_recording_passes_the_official_validator(real_av_root):
