@@ -4,7 +4,7 @@
 module         what it holds
 =============  ======================================================================
 ``epochs``     epochs around an event, the gaze check and the drop reasons
-``evoked``     per-subject and grand-average ERPs, the P3 channels and window
+``evoked``     per-subject and grand-average ERPs, peaks (either polarity), P3 defaults
 ``clusters``   cluster permutation tests (trial level and group level)
 ``latency``    single-trial P3 latency and its correlation with the reaction time
 ``stats``      all statistics in one ``stats.json`` dict, the per-trial table
