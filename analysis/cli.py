@@ -280,6 +280,7 @@ def add_parsers(sub) -> None:
         "--peak-window",
         "--latency-window",
         dest="latency_window",
+        metavar="START,STOP",
         type=_floats,
         default=[0.25, 0.6],
         help="search window of the component's peak (and of the single-trial latencies), s, "
@@ -288,6 +289,7 @@ def add_parsers(sub) -> None:
     p.add_argument(
         "--component",
         default="P3",
+        metavar="NAME",
         help="name of the component in --peak-window, used in stats.json, the summary and the "
         "figures, e.g. N1, P2, N400 (default P3)",
     )
