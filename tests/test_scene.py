@@ -162,6 +162,61 @@ def test_straight_road_frame_sky_road_terrain(renderer):
     assert road_per_row[ground[-1]] > road_per_row[ground[1]] > 0
 
 
+def test_row_path_classifies_the_ground_as_the_reference(renderer, braking_drive, turn_drive):
+    """The fast row path gives the same frames as one grid look-up per pixel and lane."""
+    scenes = [d.scene_at(t) for d in (braking_drive, turn_drive) for t in np.arange(0, 60, 0.7)]
+    # Poses off the route: any heading (also exactly 0 and along the image rows), off the road.
+    rng = np.random.default_rng(5)
+    arc = PolylineLane.arc((0.0, 0.0), 15.0, -np.pi / 2, np.pi, width=3.0)
+    mixed = Road(
+        [
+            StraightLane((-50.0, 0.0), (300.0, 0.0)),
+            PolylineLane(
+                np.column_stack(
+                    [np.linspace(-50, 300, 80), 3.5 + 2 * np.sin(np.linspace(0, 9, 80))]
+                )
+            ),
+            arc,
+        ],
+        line_types=[("dashed", "solid"), ("solid", "none"), ("dashed", "dashed")],
+    )
+    from cogdata.scene import IntersectionParams, LeftTurnIntersection
+
+    crossing = LeftTurnIntersection(DriveParams(), IntersectionParams(), rng).road
+    for road in (turn_drive.road, mixed, crossing):
+        for heading in (0.0, np.pi / 2, *rng.uniform(-np.pi, np.pi, 12)):
+            x, y = rng.uniform(-20, 60), rng.uniform(-20, 20)
+            scenes.append(SceneState(float(x), float(y), float(heading), road))
+    for scene in scenes:
+        ref = renderer._classify_ground_reference(scene)
+        np.testing.assert_array_equal(renderer._classify_ground_rows(scene), ref)
+    frames = [renderer.render(scene) for scene in scenes]
+    assert len({f.tobytes() for f in frames}) > len(frames) // 2  # real, varied frames
+
+
+def test_intersection_turn_takes_the_dataset_bend():
+    """The RL left turn's bend is the dataset's (one specification); its traffic is 3-5 m/s."""
+    from cogdata.scene import IntersectionParams, LeftTurnIntersection
+
+    p, q = DriveParams(), IntersectionParams()
+    world = LeftTurnIntersection(p, q, np.random.default_rng(3))
+    mid = (world.bend_start_s + world.bend_end_s) / 2
+    assert world.path.curvature_at(mid) == pytest.approx(1 / p.turn_radius_m, rel=0.02)
+    turn = world.path.heading_at(world.bend_end_s) - world.path.heading_at(0.0)
+    assert np.rad2deg(turn) == pytest.approx(p.turn_angle_deg, abs=2.0)
+    assert world.bend_start_s == q.approach_m and world.exit_s == world.bend_end_s + q.exit_m
+    # The route crosses the oncoming lane (centre y = lane width) inside the bend.
+    s_in, s_out = world.conflict_s
+    assert world.bend_start_s < s_in < s_out < world.bend_end_s
+    y = world.path.position(np.array([s_in, s_out]))[:, 1]
+    assert y[0] < p.lane_width_m < y[1]
+    speeds = [v for _, v in world.oncoming_initial + world.oncoming_schedule]
+    lo, hi = q.oncoming_speed_range_mps
+    assert len(world.oncoming_initial) >= 2 and all(lo <= v <= hi for v in speeds)
+    x = [x for x, _ in world.oncoming_initial]
+    assert np.all(np.diff(x) >= p.vehicle_length_m + p.min_gap_m)
+
+
 def test_lead_vehicle_grows_as_gap_shrinks(renderer):
     road = _straight_road()
     areas, heights = [], []

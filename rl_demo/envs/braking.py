@@ -43,7 +43,7 @@ from cogdata.scene import (
     accel_from_pedals,
 )
 
-from ..reward import RewardConfig, reward_terms, ttc_target_s, weighted_terms
+from ..reward import RewardConfig, reward_terms, ttc_s, weighted_terms
 
 #: Maps of emergency braking: overrides of :class:`~cogdata.scene.DriveParams`. ``train`` is the
 #: dataset's road; ``eval`` has bends twice as sharp, a shorter wavelength and narrower lanes.
@@ -142,6 +142,9 @@ class LaneFollowingVehicle(ControlledVehicle):
     It finds its lane by walking the chain (not by searching the whole network).
     """
 
+    #: Whether highway-env checks this vehicle's collisions (a pair is checked if either does).
+    checks_collisions = True
+
     def __init__(
         self,
         road: HwRoad,
@@ -168,6 +171,7 @@ class LaneFollowingVehicle(ControlledVehicle):
         self.diagonal = math.hypot(self.LENGTH, self.WIDTH)
         self.chain, self.piece, self.dt = chain, i, dt
         self.params = params
+        self.check_collisions = self.checks_collisions
         self.on_state_update()
 
     @property
@@ -221,7 +225,13 @@ class LeadVehicle(LaneFollowingVehicle):
 
 
 class OncomingVehicle(LaneFollowingVehicle):
-    """Oncoming traffic at constant speed on the other lane."""
+    """Oncoming traffic at constant speed on the other lane.
+
+    Only the ego checks collisions (oncoming vehicles cannot touch the lead or each other),
+    which saves highway-env's pairwise checks between them.
+    """
+
+    checks_collisions = False
 
 
 class LongitudinalAction(ActionType):
@@ -274,8 +284,8 @@ class EmergencyBrakingEnv(AbstractEnv):
     render_mode : None
         highway-env's own pygame rendering is not offered; observations are the frames.
 
-    ``info`` holds ``ttc`` (``clip(gap / (v_ego - v_lead), 0, 5)``), ``gap_m``, ``speed``,
-    ``lead_speed``, ``crashed``, ``route_completion``, ``reward_terms`` (unweighted) and
+    ``info`` holds ``ttc`` (``clip(gap / (v_ego - v_lead), 0, 5)``), ``time_s``, ``gap_m``,
+    ``speed``, ``lead_speed``, ``crashed``, ``route_completion``, ``reward_terms`` (unweighted) and
     ``rewards`` (weighted: they sum to the reward).
     """
 
@@ -317,8 +327,10 @@ class EmergencyBrakingEnv(AbstractEnv):
     def _reset(self) -> None:
         cfg, p = self.cfg, self.params
         rng = np.random.default_rng(int(self.np_random.integers(2**63)))
+        #: The time gap the scenario starts the ego at (s): a car follower's initial one.
+        self.initial_time_gap_s = float(rng.uniform(*p.time_gap_range_s))
         world = EmergencyBrakingWorld(
-            p, rng, cfg.max_duration_s + 1.0, time_gap_s=float(rng.uniform(*p.time_gap_range_s))
+            p, rng, cfg.max_duration_s + 1.0, time_gap_s=self.initial_time_gap_s
         )
         self.world = world
         dt = 1.0 / cfg.simulation_frequency
@@ -419,9 +431,9 @@ class EmergencyBrakingEnv(AbstractEnv):
         return weighted_terms(self._terms, self.cfg.reward)
 
     def _reward(self, action) -> float:
-        obs = np.stack(self.observation_type.frames)
         r_cog = 0.0
         if self.r_cog is not None:
+            obs = np.stack(self.observation_type.frames)
             r_cog = float(np.asarray(self.r_cog(obs[None])).reshape(-1)[0])
         self._terms = reward_terms(
             self.vehicle.crashed, self.vehicle.speed, self.gap_m, r_cog, self.cfg.reward
@@ -437,10 +449,11 @@ class EmergencyBrakingEnv(AbstractEnv):
     def _info(self, obs, action=None) -> dict:
         ego, lead = self.vehicle, self.lead
         return {
+            "time_s": float(self.time_s),
             "speed": float(ego.speed),
             "lead_speed": float(lead.speed),
             "gap_m": float(self.gap_m),
-            "ttc": float(ttc_target_s(self.gap_m, ego.speed, lead.speed, self.cfg.ttc_max_s)),
+            "ttc": ttc_s(self.gap_m, ego.speed, lead.speed, self.cfg.ttc_max_s),
             "crashed": bool(ego.crashed),
             "route_completion": self.route_completion,
             "lead_braking": bool(self.world.lead_brake_lights),
