@@ -1,0 +1,184 @@
+"""TD3 with the study's auxiliary time-to-collision loss (a subclass of SB3's ``TD3``).
+
+The actor's loss is TD3's plus ``ttc_weight`` (0.1) times the MSE between the TTC head and
+``clip(dist / (v_ego - v_front), 0, 5)``. The target is the environment's ``info["ttc"]``
+(:func:`rl_demo.reward.ttc_target_s`), stored with each transition by :class:`InfoReplayBuffer`.
+``info`` describes the state *after* the step, so the target belongs to ``next_obs`` and the
+head is trained on the next observations (also at episode ends: SB3 stores the terminal
+observation there, and the terminal step's ``info`` holds its TTC).
+
+"vanilla" and "ours" are the same class; "ours" adds ``beta * r_cog`` to the reward through
+:class:`rl_demo.cog.CognitiveRewardVecEnv`. With a policy that has no TTC head (e.g. SB3's
+``MlpPolicy``) the TTC loss is left out and this is SB3's TD3.
+
+Only :meth:`CogTD3.train` is overridden; rollouts, noise, targets and saving are SB3's.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from stable_baselines3 import TD3
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.utils import polyak_update
+
+from ..policy import TTCActor, TTCTD3Policy
+
+
+class InfoReplayBufferSamples(NamedTuple):
+    """SB3's ``ReplayBufferSamples`` plus the TTC (s) and the cost of ``next_observations``."""
+
+    observations: th.Tensor
+    actions: th.Tensor
+    next_observations: th.Tensor
+    dones: th.Tensor
+    rewards: th.Tensor
+    discounts: th.Tensor | None
+    ttc: th.Tensor
+    costs: th.Tensor
+
+
+class InfoReplayBuffer(ReplayBuffer):
+    """A ``ReplayBuffer`` that also stores ``info["ttc"]`` and a cost per transition.
+
+    The cost is ``info["cost"]`` when the environment gives one, else ``info["crashed"]``
+    (1.0 on the step of a collision). Environments without ``"ttc"`` in ``info`` are refused.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        if self.optimize_memory_usage:
+            raise ValueError("InfoReplayBuffer does not support optimize_memory_usage=True")
+        self.ttc = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
+        self.costs = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
+
+    def add(self, obs, next_obs, action, reward, done, infos: list[dict[str, Any]]) -> None:
+        try:
+            ttc = [float(info["ttc"]) for info in infos]
+        except KeyError:
+            raise KeyError(
+                "the environment's info has no 'ttc': the TTC head needs it "
+                "(rl_demo.envs put it there); use a policy without a TTC head otherwise"
+            ) from None
+        self.ttc[self.pos] = ttc
+        self.costs[self.pos] = [float(info.get("cost", info.get("crashed", 0.0))) for info in infos]
+        super().add(obs, next_obs, action, reward, done, infos)
+
+    def _get_samples(self, batch_inds: np.ndarray, env=None) -> InfoReplayBufferSamples:
+        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
+        data = (
+            self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
+            self.actions[batch_inds, env_indices, :],
+            self._normalize_obs(self.next_observations[batch_inds, env_indices, :], env),
+            dones.reshape(-1, 1),
+            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
+        )
+        base = tuple(map(self.to_torch, data))
+        ttc = self.ttc[batch_inds, env_indices]
+        extra = (ttc, self.costs[batch_inds, env_indices].reshape(-1, 1))
+        return InfoReplayBufferSamples(*base, None, *map(self.to_torch, extra))
+
+
+class CogTD3(TD3):
+    """SB3 ``TD3`` whose actor loss adds ``ttc_weight * MSE(ttc_head(s'), ttc(s'))``.
+
+    Parameters
+    ----------
+    policy : str | type
+        Default :class:`~rl_demo.policy.TTCTD3Policy` (attention CNN, action and TTC heads).
+    env : VecEnv | gymnasium.Env
+        Its ``info`` must hold ``"ttc"`` (the benchmark's environments do).
+    ttc_weight : float
+        Weight of the TTC loss in the actor's loss (the study: 0.1).
+    **kwargs
+        SB3 ``TD3`` arguments; ``replay_buffer_class`` defaults to :class:`InfoReplayBuffer`.
+    """
+
+    def __init__(self, policy=TTCTD3Policy, env=None, *, ttc_weight: float = 0.1, **kwargs) -> None:
+        self.ttc_weight = float(ttc_weight)
+        kwargs.setdefault("replay_buffer_class", InfoReplayBuffer)
+        super().__init__(policy, env, **kwargs)
+
+    @property
+    def has_ttc_head(self) -> bool:
+        return isinstance(self.actor, TTCActor)
+
+    # -- losses, one function each (the Lagrangian subclass extends actor_loss) -----------
+    def critic_loss(self, batch) -> th.Tensor:
+        discounts = batch.discounts if batch.discounts is not None else self.gamma
+        with th.no_grad():
+            noise = batch.actions.clone().data.normal_(0, self.target_policy_noise)
+            noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+            next_actions = (self.actor_target(batch.next_observations) + noise).clamp(-1, 1)
+            next_q = th.cat(self.critic_target(batch.next_observations, next_actions), dim=1)
+            next_q, _ = th.min(next_q, dim=1, keepdim=True)
+            target_q = batch.rewards + (1 - batch.dones) * discounts * next_q
+        current_q = self.critic(batch.observations, batch.actions)
+        return sum(F.mse_loss(q, target_q) for q in current_q)
+
+    def ttc_loss(self, batch) -> th.Tensor:
+        """MSE between the TTC head on ``next_observations`` and their ``info["ttc"]`` (s^2)."""
+        return F.mse_loss(self.actor.predict_ttc(batch.next_observations), batch.ttc)
+
+    def actor_loss(self, batch) -> tuple[th.Tensor, dict[str, float]]:
+        """TD3's ``-Q1(s, pi(s))`` plus the weighted TTC loss; returns the loss and its parts."""
+        actions = self.actor(batch.observations)
+        q_loss = -self.critic.q1_forward(batch.observations, actions).mean()
+        parts = {"q_loss": float(q_loss.item())}
+        loss = q_loss
+        if self.has_ttc_head and self.ttc_weight:
+            ttc = self.ttc_loss(batch)
+            parts["ttc_loss"] = float(ttc.item())
+            loss = loss + self.ttc_weight * ttc
+        extra, extra_parts = self._extra_actor_loss(batch, actions)
+        return loss + extra, {**parts, **extra_parts}
+
+    def _extra_actor_loss(self, batch, actions: th.Tensor) -> tuple[th.Tensor | float, dict]:
+        """Hook for subclasses: a term added to the actor's loss, given ``pi(s)``."""
+        return 0.0, {}
+
+    def _update_targets(self) -> None:
+        polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+        polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+        polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
+        polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
+
+    def _after_critic_step(self, batch) -> dict[str, float]:
+        """Hook for subclasses (extra critics, multipliers); returns values to log."""
+        return {}
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        logged: dict[str, list[float]] = {}
+
+        def log(values: dict[str, float]) -> None:
+            for key, value in values.items():
+                logged.setdefault(key, []).append(value)
+
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+
+            critic_loss = self.critic_loss(batch)
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+            log({"critic_loss": float(critic_loss.item())})
+            log(self._after_critic_step(batch))
+
+            if self._n_updates % self.policy_delay == 0:  # delayed policy updates
+                actor_loss, parts = self.actor_loss(batch)
+                self.actor.optimizer.zero_grad()
+                actor_loss.backward()
+                self.actor.optimizer.step()
+                log({"actor_loss": float(actor_loss.item()), **parts})
+                self._update_targets()
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for key, values in logged.items():
+            self.logger.record(f"train/{key}", float(np.mean(values)))

@@ -1,0 +1,160 @@
+"""The study's policy network for SB3's TD3: shallow CNN, one self-attention layer, two heads.
+
+``AttentionCNN`` (an SB3 ``BaseFeaturesExtractor``) maps the observation, uint8
+``(3, 45, 80)`` (three stacked semantic frames, scaled to [0, 1] by SB3), to a feature vector:
+
+1. the first convolution zero-pads the frames from 45 to 49 rows (2 above, 2 below), so that
+   three convolutions (4 x 4 stride 4, then two 3 x 3 stride 2: 16, 32, 64 channels) give exactly
+   the h/16 x w/16 = 3 x 5 feature map (four 3 x 3 stride-2 layers measured 2-3x slower per
+   gradient step on one core, for the same map);
+2. ONE self-attention layer (``torch.nn.MultiheadAttention``) over the 15 cells of that map,
+   with a learned position embedding, and a residual connection;
+3. the attended map, flattened, through a linear layer: these features feed BOTH heads.
+   (The study's authors' public code computes the attention and then feeds the heads the
+   un-attended features; here the attention output is the heads' only input.)
+
+``TTCActor`` is SB3's TD3 ``Actor`` (action head ``mu``: MLP + tanh) with a second MLP head on
+the same features that predicts the time to collision (s); ``TTCTD3Policy`` builds it. The
+critics get their own copy of the extractor (SB3's TD3 default ``share_features_extractor=False``):
+the critic loss trains the critics' extractor, the actor and TTC losses train the actor's.
+
+``policy.attention_map(obs)`` returns, per observation, how much attention each cell of the
+3 x 5 map receives (mean over heads and queries), upsampled to the frame (45 x 80).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
+from stable_baselines3.td3.policies import Actor, TD3Policy
+from torch import nn
+
+#: Down-sampling of the CNN: strides 4, 2, 2.
+STRIDE = 16
+_KERNELS, _STRIDES = (4, 3, 3), (4, 2, 2)
+
+
+class AttentionCNN(BaseFeaturesExtractor):
+    """Shallow CNN (three layers) to an h/16 x w/16 map, one self-attention layer, a linear layer.
+
+    Parameters
+    ----------
+    observation_space : gymnasium.spaces.Box
+        Channels-first images ``(C, H, W)``; the first convolution pads H and W so that the map
+        is ``(ceil(H / 16), ceil(W / 16))``.
+    features_dim : int
+        Size of the output feature vector.
+    channels : tuple of int
+        Output channels of the three convolutions (the last is the attention's width).
+    n_heads : int
+        Attention heads.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        features_dim: int = 128,
+        channels: tuple[int, int, int] = (16, 32, 64),
+        n_heads: int = 4,
+    ) -> None:
+        super().__init__(observation_space, features_dim)
+        c, h, w = observation_space.shape
+        self.grid = (-(-h // STRIDE), -(-w // STRIDE))
+        self.frame_shape = (h, w)
+        first = tuple(-(-((-n) % STRIDE) // 2) for n in (h, w))  # half the padding to 16, up
+        layers, c_in = [], c
+        for i, (c_out, k, stride) in enumerate(zip(channels, _KERNELS, _STRIDES, strict=True)):
+            padding = first if i == 0 else (k - 1) // 2
+            layers += [nn.Conv2d(c_in, c_out, k, stride=stride, padding=padding), nn.ReLU()]
+            c_in = c_out
+        self.cnn = nn.Sequential(*layers)
+        n_cells = self.grid[0] * self.grid[1]
+        self.position = nn.Parameter(torch.zeros(1, n_cells, c_in))
+        nn.init.normal_(self.position, std=0.02)
+        self.attention = nn.MultiheadAttention(c_in, n_heads, batch_first=True)
+        self.norm = nn.LayerNorm(c_in)
+        self.linear = nn.Sequential(nn.Linear(n_cells * c_in, features_dim), nn.ReLU())
+        #: Attention weights of the last forward pass, ``(N, cells, cells)`` (mean over heads).
+        self.last_attention: torch.Tensor | None = None
+
+    def cells(self, observations: torch.Tensor) -> torch.Tensor:
+        """The CNN's feature map as a sequence of cells, ``(N, cells, channels)``."""
+        x = self.cnn(observations)
+        if tuple(x.shape[-2:]) != self.grid:
+            raise ValueError(f"feature map {tuple(x.shape[-2:])}, expected {self.grid}")
+        return x.flatten(2).transpose(1, 2)
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        tokens = self.cells(observations) + self.position
+        attended, weights = self.attention(tokens, tokens, tokens, need_weights=True)
+        self.last_attention = weights.detach()
+        x = self.norm(tokens + attended)
+        return self.linear(x.flatten(1))
+
+
+class TTCActor(Actor):
+    """SB3's TD3 actor plus a time-to-collision head on the same (attended) features."""
+
+    def __init__(self, *args, ttc_net_arch: list[int] | None = None, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.ttc_net_arch = list(ttc_net_arch if ttc_net_arch is not None else self.net_arch)
+        mlp = create_mlp(self.features_dim, 1, self.ttc_net_arch, self.activation_fn)
+        self.ttc = nn.Sequential(*mlp)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data["ttc_net_arch"] = self.ttc_net_arch
+        return data
+
+    def forward_with_ttc(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Action in [-1, 1] ``(N, action_dim)`` and predicted TTC (s) ``(N,)``, one pass."""
+        features = self.extract_features(obs, self.features_extractor)
+        return self.mu(features), self.ttc(features).squeeze(-1)
+
+    def predict_ttc(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.forward_with_ttc(obs)[1]
+
+
+class TTCTD3Policy(TD3Policy):
+    """TD3 policy with :class:`AttentionCNN` features and :class:`TTCActor` (action + TTC)."""
+
+    def __init__(self, *args, ttc_net_arch: list[int] | None = None, **kwargs) -> None:
+        self._ttc_net_arch = ttc_net_arch
+        kwargs.setdefault("features_extractor_class", AttentionCNN)
+        kwargs.setdefault("net_arch", [64, 64])
+        super().__init__(*args, **kwargs)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data["ttc_net_arch"] = self._ttc_net_arch
+        return data
+
+    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> TTCActor:
+        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
+        return TTCActor(**actor_kwargs, ttc_net_arch=self._ttc_net_arch).to(self.device)
+
+    @torch.no_grad()
+    def attention_map(self, obs: np.ndarray | torch.Tensor) -> np.ndarray:
+        """Attention each cell receives, upsampled to the frame: float ``(N, H, W)``, rows sum
+        over the 3 x 5 cells to 1 before upsampling. ``obs``: uint8 ``(N, 3, H, W)`` or one."""
+        extractor = self.actor.features_extractor
+        if not isinstance(extractor, AttentionCNN):
+            raise TypeError("attention_map needs the AttentionCNN features extractor")
+        obs_t, _ = self.obs_to_tensor(np.asarray(obs))
+        self.actor.extract_features(obs_t, extractor)
+        received = extractor.last_attention.mean(dim=1)  # mean over queries: (N, cells)
+        grid = received.reshape(-1, 1, *extractor.grid)
+        h, w = extractor.frame_shape
+        full = F.interpolate(grid, size=(h, w), mode="bilinear", align_corners=False)[:, 0]
+        return full.cpu().numpy()
+
+    def predict_ttc(self, obs: np.ndarray | torch.Tensor) -> np.ndarray:
+        """Predicted TTC (s) per observation, ``(N,)``."""
+        obs_t, _ = self.obs_to_tensor(np.asarray(obs))
+        with torch.no_grad():
+            return self.actor.predict_ttc(obs_t).cpu().numpy()
