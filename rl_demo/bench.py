@@ -1,0 +1,617 @@
+"""``cogreward bench-rl``: the grid of (scenario, method, seed) runs and the study's Table 2.
+
+Each run trains one method on a scenario's training map, evaluates it on the evaluation map
+(:mod:`rl_demo.metrics`) and writes, into ``OUT/runs/<scenario>-<method>-seed<k>/``:
+``config.json`` (everything the run depends on), ``episodes.csv`` (evaluation episodes with RC,
+IP, DS), ``curve.csv`` (training episodes: return, collision, route completion), ``attention.npz``
+(a few evaluation frames and their attention maps), ``summary.json`` and ``provenance.json``
+(inputs with checksums, the reward model's included, parameters, package versions, seed).
+
+A run is written into a temporary folder tagged with its process id and renamed when complete,
+so a killed benchmark leaves no half run: rerunning it reuses the finished runs whose
+``config.json`` equals the new one, removes the dead runs' leftovers and redoes the rest; a
+finished run made with another configuration is refused (``--overwrite`` redoes it). The grid
+runs through joblib (``--n-jobs``) or a Dask cluster (``--scheduler``). Then ``OUT/`` gets
+``table2.csv`` and ``table2.md`` (mean +- std over seeds of RC, IP, DS per scenario and
+method), ``runs.csv``, ``curves.png``, ``attention.png`` and its ``provenance.json``.
+
+Methods: a registry ``name -> Method`` (:data:`METHODS`). A builder is
+``build(env, config, seed, **context) -> SB3 model`` with ``config = {"policy", "policy_kwargs",
+"td3"}`` and ``context = {"td3_class", "dataset"}`` (the convention of
+:mod:`rl_demo.algos._build`); methods of other modules (``bc``, ``phil``, ``rlhf``) are listed
+by import path and are available when their module imports.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import logging
+import os
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cogdata import io
+from cogdata.provenance import package_versions, provenance
+from cogdata.safety import (
+    OutputError,
+    check_output,
+    check_writable,
+    make_temp_dir,
+    output_lock,
+    previous_tool,
+    remove_stale,
+    temp_prefix,
+)
+
+from .metrics import Episode, episode_table, markdown_table, mean_std_table, summarize
+from .presets import PRESETS, Preset
+
+logger = logging.getLogger("rl_demo.bench")
+
+TOOL = "cogreward bench-rl"
+
+#: Scenarios: name -> Gymnasium id (available when registered by :mod:`rl_demo.envs`).
+SCENARIOS: dict[str, str] = {
+    "braking": "cogreward/EmergencyBraking-v0",
+    "leftturn": "cogreward/LeftTurn-v0",
+}
+
+
+@dataclass(frozen=True)
+class Method:
+    """A benchmark method.
+
+    Parameters
+    ----------
+    build : callable or str
+        ``build(env, config, seed, **context) -> model``, or ``"module:function"`` imported
+        when the method is used.
+    uses_cog : bool
+        Whether the training reward adds ``beta * r_cog`` (needs ``--reward-model``).
+    needs_dataset : bool
+        Whether the builder reads human demonstrations (needs ``--dataset``).
+    description : str
+        One line for ``--help`` and the docs.
+    """
+
+    build: Callable | str
+    uses_cog: bool = False
+    needs_dataset: bool = False
+    description: str = ""
+
+    def builder(self) -> Callable:
+        if callable(self.build):
+            return self.build
+        module, name = self.build.split(":")
+        return getattr(importlib.import_module(module), name)
+
+    def available(self) -> bool:
+        if callable(self.build):
+            return True
+        try:
+            self.builder()
+        except (ImportError, AttributeError):
+            return False
+        return True
+
+
+def _td3_kwargs(config: dict) -> dict:
+    """SB3 keyword arguments from a method's ``td3`` config (noise sigma -> action noise)."""
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    kwargs = dict(config.get("td3", {}))
+    sigma = kwargs.pop("action_noise_sigma", None)
+    if sigma:
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(1), np.full(1, float(sigma)))
+    return kwargs
+
+
+def _policy(config: dict):
+    from .policy import TTCTD3Policy
+
+    name = config.get("policy", "TTCTD3Policy")
+    return TTCTD3Policy if name == "TTCTD3Policy" else name
+
+
+def build_td3(env, config: dict, seed: int, td3_class=None, **context):
+    """TD3 with the attention policy and the TTC loss (``vanilla``; ``ours`` adds r_cog)."""
+    import torch
+
+    from .algos.td3 import CogTD3
+
+    torch.set_num_threads(1)
+    cls = td3_class or CogTD3
+    kwargs = _td3_kwargs(config)
+    if config.get("policy_kwargs"):
+        kwargs["policy_kwargs"] = dict(config["policy_kwargs"])
+    return cls(_policy(config), env, seed=seed, **kwargs)
+
+
+def build_lagrangian(env, config: dict, seed: int, td3_class=None, **context):
+    """TD3-Lagrangian: collision cost critic, learned multiplier in the actor's loss."""
+    from .algos.lagrangian import TD3Lagrangian
+
+    lag = dict(config.get("lagrangian", {}))
+    cls = td3_class if td3_class is not None and issubclass(td3_class, TD3Lagrangian) else None
+    model = build_td3(env, {**config, "td3": {**config.get("td3", {}), **lag}}, seed,
+                      td3_class=cls or TD3Lagrangian)  # fmt: skip
+    return model
+
+
+#: The methods, in the order of Table 2.
+METHODS: dict[str, Method] = {
+    "vanilla": Method(build_td3, description="TD3 (attention policy + TTC head), env reward"),
+    "ours": Method(build_td3, uses_cog=True, description="TD3 + beta * r_cog (reward model)"),
+    "bc": Method(
+        "rl_demo.algos.bc:build_bc",
+        needs_dataset=True,
+        description="actor initialised by behaviour cloning, then TD3",
+    ),  # fmt: skip
+    "phil": Method(
+        "rl_demo.algos.phil:build_phil",
+        needs_dataset=True,
+        description="human demonstrations in a prioritised replay buffer",
+    ),  # fmt: skip
+    "rlhf": Method(
+        "rl_demo.algos.rlhf:build_rlhf", description="Bradley-Terry reward from clip preferences"
+    ),  # fmt: skip
+    "lagrangian": Method(build_lagrangian, description="TD3-Lagrangian (collision cost)"),
+}
+
+
+def register_method(name: str, method: Method) -> None:
+    """Add (or replace) a method of the registry."""
+    METHODS[name] = method
+
+
+def available_scenarios() -> list[str]:
+    """Scenarios whose environment is registered."""
+    import gymnasium as gym
+
+    import rl_demo.envs  # noqa: F401  (registers the environments)
+
+    return [name for name, env_id in SCENARIOS.items() if env_id in gym.registry]
+
+
+def available_methods() -> list[str]:
+    return [name for name, m in METHODS.items() if m.available()]
+
+
+# -- one run ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RunSpec:
+    """One cell of the grid; :meth:`config` is everything its result depends on."""
+
+    scenario: str
+    method: str
+    seed: int
+    preset: Preset
+    reward_model: str | None = None
+    reward_model_sha256: str | None = None
+    dataset: str | None = None
+    beta: float = -1.0
+
+    @property
+    def name(self) -> str:
+        return f"{self.scenario}-{self.method}-seed{self.seed}"
+
+    def config(self) -> dict:
+        method = METHODS[self.method]
+        return {
+            "scenario": self.scenario,
+            "env_id": SCENARIOS[self.scenario],
+            "method": self.method,
+            "seed": self.seed,
+            "preset": asdict(self.preset),
+            "policy": "TTCTD3Policy",
+            "beta": self.beta if method.uses_cog else 0.0,
+            "reward_model": self.reward_model if method.uses_cog else None,
+            "reward_model_sha256": self.reward_model_sha256 if method.uses_cog else None,
+            "dataset": self.dataset if method.needs_dataset else None,
+        }
+
+
+def model_checksum(folder: str | Path) -> str:
+    """SHA-256 over a reward-model folder's files (names and contents, sorted)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for path in sorted(p for p in Path(folder).iterdir() if p.is_file()):
+        digest.update(path.name.encode() + b"\0" + io.sha256sum(path).encode() + b"\n")
+    return digest.hexdigest()
+
+
+def _make_vec_env(env_id: str, n_envs: int, seed: int, **env_kwargs):
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    import rl_demo.envs  # noqa: F401
+
+    venv = DummyVecEnv([lambda: gym.make(env_id, **env_kwargs) for _ in range(n_envs)])
+    venv.seed(seed)
+    return venv
+
+
+class _EpisodeLog:
+    """Training episodes seen by an SB3 callback: return, collision, completion, length."""
+
+    def __init__(self, n_envs: int, total: int, progress: bool, desc: str) -> None:
+        from stable_baselines3.common.callbacks import BaseCallback
+        from tqdm.auto import tqdm
+
+        self.rows: list[dict] = []
+        returns, lengths = np.zeros(n_envs), np.zeros(n_envs, dtype=int)
+        bar = tqdm(total=total, desc=desc, unit="step", disable=not progress, leave=False)
+        rows = self.rows
+
+        class Callback(BaseCallback):
+            def _on_step(self) -> bool:
+                rewards, dones, infos = (self.locals[k] for k in ("rewards", "dones", "infos"))
+                returns[:] += rewards
+                lengths[:] += 1
+                for i, done in enumerate(dones):
+                    if done:
+                        info = infos[i]
+                        rows.append({
+                            "timestep": int(self.num_timesteps),
+                            "return": float(returns[i]),
+                            "length": int(lengths[i]),
+                            "crashed": bool(info.get("crashed", False)),
+                            "route_completion": float(info.get("route_completion", np.nan)),
+                        })  # fmt: skip
+                        returns[i], lengths[i] = 0.0, 0
+                bar.update(len(dones))
+                return True
+
+            def _on_training_end(self) -> None:
+                bar.close()
+
+        self.callback = Callback()
+
+
+def evaluate(model, env_id: str, episodes: int, *, seed0: int = 10_000, attention_at=()) -> tuple:
+    """Deterministic episodes on the evaluation map; the attention maps of the first one.
+
+    Returns the :class:`~rl_demo.metrics.Episode` list and ``(frames, maps)`` (may be empty).
+    """
+    import gymnasium as gym
+
+    import rl_demo.envs  # noqa: F401
+
+    env = gym.make(env_id, map="eval")
+    out, frames = [], []
+    for k in range(episodes):
+        obs, info = env.reset(seed=seed0 + k)
+        done, ep_return, length, collisions = False, 0.0, 0, 0
+        while not done:
+            if k == 0 and length in attention_at:
+                frames.append(obs)
+            action, _ = model.predict(obs[None], deterministic=True)
+            obs, reward, terminated, truncated, info = env.step(action[0])
+            ep_return += float(reward)
+            length += 1
+            collisions += int(bool(info.get("crashed", False)))
+            done = terminated or truncated
+        success = info.get("success")
+        success = None if success is None else bool(success)
+        rc = float(info.get("route_completion", 0.0))
+        out.append(Episode(rc, collisions, success, length, ep_return))
+    env.close()
+    maps = np.zeros((0,))
+    if frames and hasattr(model.policy, "attention_map"):
+        maps = model.policy.attention_map(np.stack(frames))
+    return out, (np.stack(frames) if frames else np.zeros((0,), np.uint8), maps)
+
+
+def run_one(spec: RunSpec, runs_dir: str | Path, progress: bool = False) -> dict:
+    """Train, evaluate and write one run (atomically); returns its summary."""
+    import torch
+
+    from .cog import CognitiveRewardVecEnv
+
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    runs_dir = Path(runs_dir)
+    config = spec.config()
+    preset, method = spec.preset, METHODS[spec.method]
+    env_id = config["env_id"]
+    train_kwargs = {"map": "train"}
+    if preset.route_length_m is not None:
+        train_kwargs["route_length_m"] = preset.route_length_m
+    venv = _make_vec_env(env_id, preset.n_envs, spec.seed, **train_kwargs)
+    wrapper = None
+    if method.uses_cog:
+        from rewardmodel import CognitiveReward
+
+        reward = CognitiveReward.load(spec.reward_model, device="cpu")
+        venv = wrapper = CognitiveRewardVecEnv(venv, reward, beta=spec.beta)
+    context = {"dataset": spec.dataset} if spec.dataset else {}
+    build_config = {"policy": config["policy"], "td3": dict(preset.td3)}
+    model = method.builder()(venv, build_config, spec.seed, **context)
+    log = _EpisodeLog(preset.n_envs, preset.total_timesteps, progress, spec.name)
+    t_train = time.perf_counter()
+    model.learn(preset.total_timesteps, callback=log.callback)
+    train_s = time.perf_counter() - t_train
+    episodes, (frames, maps) = evaluate(
+        model, env_id, preset.eval_episodes, attention_at=preset.attention_frames
+    )
+    venv.close()
+    summary = {
+        "scenario": spec.scenario, "method": spec.method, "seed": spec.seed,
+        **summarize(episodes),
+        "train_episodes": len(log.rows),
+        "train_collision_rate": float(np.mean([r["crashed"] for r in log.rows]))
+        if log.rows else None,
+        "train_s": round(train_s, 2),
+        "train_steps_per_s": round(preset.total_timesteps / train_s, 2),
+        "r_cog_s": round(wrapper.cog_time_s, 3) if wrapper else 0.0,
+        "r_cog_share": round(wrapper.cog_time_s / train_s, 4) if wrapper else 0.0,
+    }  # fmt: skip
+    if hasattr(model, "multiplier"):
+        summary["lagrange_multiplier"] = model.multiplier
+
+    remove_stale(runs_dir, temp_prefix(spec.name))
+    tmp = make_temp_dir(runs_dir, spec.name)
+    try:
+        io.write_json(tmp / "config.json", config)
+        io.write_text(tmp / "episodes.csv", episode_table(episodes).to_csv(index=False))
+        curve = pd.DataFrame(log.rows, columns=["timestep", "return", "length", "crashed",
+                                                "route_completion"])  # fmt: skip
+        io.write_text(tmp / "curve.csv", curve.to_csv(index=False))
+        with io.atomic_path(tmp / "attention.npz") as path:
+            with open(path, "wb") as fh:
+                np.savez_compressed(fh, frames=frames, maps=maps,
+                                    steps=np.asarray(preset.attention_frames))  # fmt: skip
+        io.write_json(tmp / "summary.json", summary)
+        inputs = []
+        if config["reward_model"]:
+            inputs = sorted(p for p in Path(spec.reward_model).iterdir() if p.is_file())
+        record = provenance(tool=f"{TOOL} (run)", inputs=inputs, parameters=config,
+                            seed=spec.seed, duration_s=time.perf_counter() - t0)  # fmt: skip
+        io.write_json(tmp / "provenance.json", record)  # written last: the run is complete
+        target = runs_dir / spec.name
+        io.replace_dir(tmp, target, old_prefix=f"{temp_prefix(spec.name)}{os.getpid()}-old-")
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return summary
+
+
+def finished_run(run_dir: Path, config: dict, *, overwrite: bool) -> dict | None:
+    """The summary of a finished run with this ``config``; None when it must be (re)done."""
+    if not (run_dir / "provenance.json").is_file():
+        return None
+    try:
+        old = json.loads((run_dir / "config.json").read_text())
+        summary = json.loads((run_dir / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if json.loads(json.dumps(config)) == old:
+        return summary
+    if overwrite:
+        return None
+    raise OutputError(
+        run_dir, "was made with another configuration (preset, reward model, ...): choose "
+        "another --out, or pass --overwrite to redo it",
+    )  # fmt: skip
+
+
+# -- the grid --------------------------------------------------------------------------------
+def _run_grid(todo: list[RunSpec], runs_dir: Path, n_jobs: int, scheduler: str | None,
+              progress: bool) -> list[dict]:  # fmt: skip
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(todo), desc="bench-rl runs", unit="run", disable=not progress)
+    out = []
+    if not todo:
+        bar.close()
+        return out
+    if scheduler:
+        from dask.distributed import Client, as_completed
+
+        with Client(scheduler) as client:
+            futures = [client.submit(run_one, s, str(runs_dir), pure=False) for s in todo]
+            for future in as_completed(futures):
+                out.append(future.result())
+                bar.update()
+    elif n_jobs == 1:
+        for spec in todo:
+            out.append(run_one(spec, runs_dir, progress))
+            bar.update()
+    else:
+        from joblib import Parallel, delayed
+
+        jobs = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
+            delayed(run_one)(spec, str(runs_dir)) for spec in todo
+        )
+        for summary in jobs:
+            out.append(summary)
+            bar.update()
+    bar.close()
+    return out
+
+
+def run_benchmark(
+    out: str | Path,
+    *,
+    preset: str | Preset = "smoke",
+    methods: Sequence[str] | None = None,
+    scenarios: Sequence[str] | None = None,
+    seeds: Sequence[int] | None = None,
+    reward_model: str | Path | None = None,
+    dataset: str | Path | None = None,
+    n_jobs: int = 1,
+    scheduler: str | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> pd.DataFrame:
+    """Run the grid into ``out`` (reusing finished runs) and write Table 2 and the figures.
+
+    Returns Table 2 (one row per scenario and method: RC, IP, DS mean and std over seeds).
+    """
+    t0 = time.perf_counter()
+    preset = PRESETS[preset] if isinstance(preset, str) else preset
+    scenarios = list(scenarios or available_scenarios())
+    missing = [s for s in scenarios if s not in available_scenarios()]
+    if missing:
+        raise ValueError(f"scenario {missing[0]!r} is not available here (have: "
+                         f"{', '.join(available_scenarios())})")  # fmt: skip
+    methods = list(methods or available_methods())
+    for name in methods:
+        if name not in METHODS:
+            raise ValueError(f"unknown method {name!r}: choose from {', '.join(METHODS)}")
+        if not METHODS[name].available():
+            raise ValueError(f"method {name!r} is not built in this version (available: "
+                             f"{', '.join(available_methods())})")  # fmt: skip
+        if METHODS[name].uses_cog and reward_model is None:
+            raise ValueError(f"method {name!r} needs --reward-model DIR (a model folder "
+                             "written by `cogreward train-reward`)")  # fmt: skip
+        if METHODS[name].needs_dataset and dataset is None:
+            raise ValueError(f"method {name!r} needs --dataset ROOT (a dataset with active "
+                             "sessions, for the human demonstrations)")  # fmt: skip
+    seeds = list(preset.seeds if seeds is None else seeds)
+    out = Path(out)
+    inputs = [p for p in (reward_model, dataset) if p is not None]
+    for p in inputs:
+        if not Path(p).is_dir():
+            raise FileNotFoundError(f"{p}: not a folder")
+    check_output(out, inputs)
+    check_writable(out)
+    found = previous_tool(out)
+    if out.exists() and any(out.iterdir()) and found != TOOL and not (out / "runs").is_dir():
+        raise OutputError(out, f"exists and is not an output of `{TOOL}`: choose another --out")
+    sha = model_checksum(reward_model) if reward_model is not None else None
+    specs = [
+        RunSpec(
+            sc,
+            m,
+            int(s),
+            preset,
+            str(Path(reward_model).absolute()) if reward_model else None,
+            sha,
+            str(Path(dataset).absolute()) if dataset else None,
+        )  # fmt: skip
+        for sc in scenarios
+        for m in methods
+        for s in seeds
+    ]
+    with output_lock(out, what=f"`{TOOL}`"):
+        runs_dir = out / "runs"
+        runs_dir.mkdir(parents=True, exist_ok=True)
+        for spec in specs:
+            remove_stale(runs_dir, temp_prefix(spec.name))
+        done, todo = {}, []
+        for spec in specs:
+            summary = finished_run(runs_dir / spec.name, spec.config(), overwrite=overwrite)
+            if summary is None:
+                todo.append(spec)
+            else:
+                done[spec.name] = summary
+        if done:
+            logger.warning("reusing %d finished run(s) in %s", len(done), runs_dir)
+        for summary in _run_grid(todo, runs_dir, n_jobs, scheduler, progress):
+            done[f"{summary['scenario']}-{summary['method']}-seed{summary['seed']}"] = summary
+        runs = pd.DataFrame([done[s.name] for s in specs])
+        table = mean_std_table(runs)
+        io.write_text(out / "runs.csv", runs.to_csv(index=False))
+        io.write_text(out / "table2.csv", table.to_csv(index=False, float_format="%.4g"))
+        io.write_text(out / "table2.md", markdown_table(table))
+        plot_curves(out / "curves.png", runs_dir, specs)
+        plot_attention(out / "attention.png", runs_dir, specs)
+        parameters = {
+            "preset": asdict(preset), "scenarios": scenarios, "methods": methods,
+            "seeds": seeds, "reward_model_sha256": sha, "n_jobs": n_jobs,
+            "scheduler": scheduler, "runs": [s.name for s in specs],
+        }  # fmt: skip
+        record = provenance(tool=TOOL, inputs=[runs_dir / s.name / "provenance.json"
+                                               for s in specs],
+                            parameters=parameters, seed=None, root=out,
+                            duration_s=time.perf_counter() - t0)  # fmt: skip
+        io.write_json(out / "provenance.json", record)
+    return table
+
+
+# -- figures ---------------------------------------------------------------------------------
+def plot_curves(path: Path, runs_dir: Path, specs: Sequence[RunSpec]) -> None:
+    """Training episodes' return and collision rate (rolling mean) per scenario and method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scenarios = list(dict.fromkeys(s.scenario for s in specs))
+    fig, axes = plt.subplots(2, len(scenarios), figsize=(5 * len(scenarios), 6), squeeze=False)
+    colours = {m: f"C{i}" for i, m in enumerate(dict.fromkeys(s.method for s in specs))}
+    for col, scenario in enumerate(scenarios):
+        for spec in (s for s in specs if s.scenario == scenario):
+            curve = pd.read_csv(runs_dir / spec.name / "curve.csv")
+            if curve.empty:
+                continue
+            window = max(1, len(curve) // 10)
+            label = spec.method if spec.seed == min(s.seed for s in specs) else None
+            kw = {"color": colours[spec.method], "label": label, "lw": 1.2}
+            axes[0, col].plot(curve["timestep"], curve["return"].rolling(window, 1).mean(), **kw)
+            rate = curve["crashed"].astype(float).rolling(window, 1).mean()
+            axes[1, col].plot(curve["timestep"], rate, **kw)
+        axes[0, col].set_title(scenario)
+        axes[0, col].set_ylabel("episode return")
+        axes[1, col].set_ylabel("collision rate (rolling)")
+        axes[1, col].set_xlabel("training steps")
+        axes[0, col].legend(fontsize=8)
+    fig.tight_layout()
+    with io.atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=100)
+    plt.close(fig)
+
+
+def plot_attention(path: Path, runs_dir: Path, specs: Sequence[RunSpec]) -> None:
+    """Evaluation frames (newest of the stack) with the attention map, a row per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = []
+    for spec in specs:
+        if spec.seed != min(s.seed for s in specs):
+            continue
+        with np.load(runs_dir / spec.name / "attention.npz", allow_pickle=False) as data:
+            if data["maps"].ndim == 3 and len(data["maps"]):
+                rows.append((f"{spec.scenario}/{spec.method}", data["frames"], data["maps"]))
+    n_cols = max((len(f) for _, f, _ in rows), default=1)
+    n_rows = max(len(rows), 1)
+    size = (2.6 * n_cols, 1.7 * n_rows)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=size, squeeze=False)
+    for ax in axes.flat:
+        ax.axis("off")
+    for r, (label, frames, maps) in enumerate(rows):
+        for c in range(len(frames)):
+            ax = axes[r, c]
+            ax.imshow(frames[c][-1], cmap="gray", vmin=0, vmax=255)
+            ax.imshow(maps[c], cmap="inferno", alpha=0.5)
+            if c == 0:
+                ax.set_title(label, fontsize=8, loc="left")
+    fig.tight_layout()
+    with io.atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=100)
+    plt.close(fig)
+
+
+def describe(preset: Preset) -> str:
+    """One line about a preset for ``--help``."""
+    return (f"{preset.name}: {preset.total_timesteps} steps, seeds {list(preset.seeds)}, "
+            f"{preset.eval_episodes} eval episodes")  # fmt: skip
+
+
+__all__ = [
+    "METHODS", "PRESETS", "SCENARIOS", "Method", "RunSpec", "available_methods",
+    "available_scenarios", "evaluate", "package_versions", "register_method", "run_benchmark",
+    "run_one",
+]  # fmt: skip

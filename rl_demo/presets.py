@@ -1,0 +1,91 @@
+"""Presets of ``cogreward bench-rl``: how long each run trains and how it is evaluated.
+
+``smoke`` is for CI and the demo (minutes), ``laptop`` for two cores (hours), ``paper`` for a GPU
+or a cluster (the study's scale). A preset is data: every field lands in each run's
+``config.json``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Training and evaluation budget of every run of a benchmark.
+
+    Parameters
+    ----------
+    total_timesteps : int
+        Environment steps of training per run.
+    seeds : tuple of int
+        Seeds of the grid (one run per seed, method and scenario).
+    eval_episodes : int
+        Episodes on the evaluation map per run (seeds ``10_000 + i``, the same for every method).
+    n_envs : int
+        Environments stepped together (one ``DummyVecEnv``; ``r_cog`` scores them in one call).
+    td3 : dict
+        Keyword arguments of the TD3 class (SB3 names).
+    attention_frames : tuple of int
+        Steps of the first evaluation episode whose attention map is saved.
+    route_length_m : float | None
+        Route length of the training map (None: the scenario's default); evaluation uses the
+        scenario's default route.
+    """
+
+    name: str
+    total_timesteps: int
+    seeds: tuple[int, ...]
+    eval_episodes: int
+    n_envs: int = 1
+    td3: dict = field(default_factory=dict)
+    attention_frames: tuple[int, ...] = (10, 40, 80)
+    route_length_m: float | None = None
+
+    def replace(self, **changes) -> Preset:
+        return dataclasses.replace(self, **changes)
+
+
+#: TD3 settings shared by the presets (SB3 defaults where not named; the study's values for
+#: the rest: gamma 0.99, tau 0.005, policy delay 2, Gaussian exploration noise 0.1).
+_TD3 = {
+    "learning_rate": 3e-4,
+    "gamma": 0.99,
+    "tau": 0.005,
+    "policy_delay": 2,
+    "action_noise_sigma": 0.1,
+}
+
+PRESETS: dict[str, Preset] = {
+    "smoke": Preset(
+        name="smoke",
+        total_timesteps=1000,
+        seeds=(0,),
+        eval_episodes=3,
+        td3={**_TD3, "buffer_size": 5_000, "learning_starts": 200, "batch_size": 32},
+        attention_frames=(5, 20, 40),
+    ),
+    "laptop": Preset(
+        name="laptop",
+        total_timesteps=20_000,
+        seeds=(0, 1, 2),
+        eval_episodes=20,
+        td3={
+            **_TD3,
+            "buffer_size": 20_000,
+            "learning_starts": 1_000,
+            "batch_size": 64,
+            "train_freq": 2,
+            "gradient_steps": 1,
+        },  # fmt: skip
+    ),
+    "paper": Preset(
+        name="paper",
+        total_timesteps=300_000,
+        seeds=(0, 1, 2, 3, 4),
+        eval_episodes=50,
+        n_envs=4,
+        td3={**_TD3, "buffer_size": 200_000, "learning_starts": 10_000, "batch_size": 256},
+    ),
+}
