@@ -265,7 +265,79 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_analysis_parsers(sub)
     reward_cli.add_parser(sub)
+    _add_bench_rl_parser(sub)
     return parser
+
+
+def _cmd_bench_rl(args: argparse.Namespace) -> int:
+    import time
+
+    from rl_demo.bench import available_scenarios, run_benchmark
+
+    scenarios = args.scenarios.split(",") if args.scenarios else None
+    if scenarios is None and "leftturn" not in available_scenarios():
+        print("note: LeftTurn-v0 is not registered in this version: emergency braking only")
+    methods = args.methods.split(",") if args.methods else None
+    seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else None
+    t0 = time.perf_counter()
+    table = run_benchmark(
+        args.out, preset=args.preset, methods=methods, scenarios=scenarios, seeds=seeds,
+        reward_model=args.reward_model, dataset=args.dataset, n_jobs=args.n_jobs,
+        scheduler=args.scheduler, overwrite=args.overwrite, progress=not args.quiet,
+    )  # fmt: skip
+    print((args.out / "table2.md").read_text(), end="")
+    print(f"bench-rl ({args.preset}): {len(table)} rows in {time.perf_counter() - t0:.0f} s; "
+          f"table2.csv, table2.md, curves.png, attention.png in {args.out}")  # fmt: skip
+    return 0
+
+
+def _seed_list(text: str) -> str:
+    parse = bounded(int, 0, 2**32 - 1)
+    for part in text.split(","):
+        parse(part)
+    return text
+
+
+def _add_bench_rl_parser(sub) -> None:
+    from rl_demo.presets import PRESETS
+
+    presets = "; ".join(
+        f"{p.name}: {p.total_timesteps} steps, {len(p.seeds)} seed(s), {p.eval_episodes} "
+        "evaluation episodes" for p in PRESETS.values()
+    )  # fmt: skip
+    p = sub.add_parser(
+        "bench-rl",
+        help="TD3 driving benchmark: train each method, evaluate, write the study's Table 2",
+        description="Train every (scenario, method, seed) on the training map and evaluate on "
+        "the evaluation map (route completion, infraction penalty x0.6 per collision, driving "
+        "score); writes OUT/runs/<run>/ (config, provenance with the reward model's checksum, "
+        "episodes, training curve, attention maps), then table2.csv/.md (mean +- std over "
+        "seeds), curves.png and attention.png. Finished runs with the same configuration are "
+        f"reused; a killed run restarts cleanly. Presets: {presets}.",
+    )
+    p.add_argument("--out", required=True, type=Path, help="output folder (created or resumed)")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="smoke",
+                   help="budget of each run (default smoke)")  # fmt: skip
+    p.add_argument("--reward-model", type=Path, default=None,
+                   help="model folder (cogreward train-reward), needed by 'ours'")  # fmt: skip
+    p.add_argument("--dataset", type=Path, default=None,
+                   help="dataset root with active sessions (demonstrations: bc, phil)")  # fmt: skip
+    p.add_argument("--methods", default=None,
+                   help="comma-separated methods (default: every method built in this version: "
+                   "vanilla,ours,bc,phil,rlhf,lagrangian)")  # fmt: skip
+    p.add_argument("--scenarios", default=None,
+                   help="comma-separated: braking,leftturn (default: the registered)")  # fmt: skip
+    p.add_argument("--seeds", type=_seed_list, default=None,
+                   help="comma-separated seeds (default: the preset's)")  # fmt: skip
+    p.add_argument("--n-jobs", type=bounded(int, 1, MAX_JOBS), default=1,
+                   help=f"parallel runs (joblib processes), 1-{MAX_JOBS} (default 1)")  # fmt: skip
+    p.add_argument("--scheduler", default=None,
+                   help="Dask scheduler address (tcp://host:port): run the grid on a cluster "
+                   "(OUT must be on a file system the workers share)")  # fmt: skip
+    p.add_argument("--overwrite", action="store_true",
+                   help="redo finished runs made with another configuration")  # fmt: skip
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_bench_rl)
 
 
 def main(argv: list[str] | None = None) -> int:
