@@ -11,7 +11,6 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 
-import numpy as np
 import pandas as pd
 
 #: Multiplier of the infraction penalty per collision (CARLA leaderboard).
@@ -95,9 +94,9 @@ def mean_std_table(runs: pd.DataFrame, by: Sequence[str] = ("scenario", "method"
     ``runs``: one row per run with the columns ``by`` and ``RC``, ``IP``, ``DS``.
     """
     grouped = runs.groupby(list(by), sort=False)[["RC", "IP", "DS"]]
-    mean, std = grouped.mean(), grouped.std(ddof=1).fillna(0.0)
-    n = grouped.size().rename("n_seeds")
-    out = mean.join(std, lsuffix="_mean", rsuffix="_std").join(n)
+    mean = grouped.mean().add_suffix("_mean")
+    std = grouped.std(ddof=1).fillna(0.0).add_suffix("_std")
+    out = mean.join(std).join(grouped.size().rename("n_seeds"))
     return out.reset_index()[
         [*by, "RC_mean", "RC_std", "IP_mean", "IP_std", "DS_mean", "DS_std", "n_seeds"]
     ]
@@ -113,9 +112,3 @@ def markdown_table(table: pd.DataFrame) -> str:
             f"{row.n_seeds} |"
         )
     return "\n".join(lines) + "\n"
-
-
-def mean_std(values: Sequence[float]) -> tuple[float, float]:
-    """Mean and sample standard deviation (0 for one value)."""
-    arr = np.asarray(values, dtype=float)
-    return float(arr.mean()), float(arr.std(ddof=1)) if len(arr) > 1 else 0.0

@@ -4,11 +4,12 @@ Constrained problem: maximise the return subject to ``E[discounted cost] <= cost
 cost of a transition is 1.0 on the step of a collision (``info["crashed"]``, stored by
 :class:`~rl_demo.algos.td3.InfoReplayBuffer`). A cost critic ``Q_c(s, a)`` learns the
 discounted cost (TD(0) on the target actor's action, like the reward critics). The multiplier
-``lambda = exp(log_lambda)`` (log space keeps it positive) is updated by gradient ascent on
-``lambda * (mean Q_c(s, pi(s)) - cost_limit)``: it rises while the estimated cost exceeds the
-limit and falls otherwise. It enters the actor's loss, which is TD3's (with the TTC term) plus
-``lambda * mean Q_c(s, pi(s))`` (the study's authors' public code learns a multiplier that never
-enters the actor loss).
+``lambda = exp(log_lambda)`` (log space keeps it positive) is updated by gradient ascent (SGD)
+on ``log_lambda * (mean Q_c(s, pi(s)) - cost_limit)``: it rises while the estimated cost
+exceeds the limit and falls otherwise, by a factor ``exp(lr * (cost - limit))`` per step (no
+momentum: it turns as soon as the cost crosses the limit). It enters the actor's loss, which
+is TD3's (with the TTC term) plus ``lambda * mean Q_c(s, pi(s))`` (the study's authors' public
+code learns a multiplier that never enters the actor loss).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ class TD3Lagrangian(CogTD3):
     lambda_init : float
         Initial multiplier (> 0).
     lambda_lr : float
-        Learning rate (Adam) of ``log_lambda``.
+        Learning rate (SGD) of ``log_lambda``.
     **kwargs
         :class:`~rl_demo.algos.td3.CogTD3` arguments.
     """
@@ -44,7 +45,7 @@ class TD3Lagrangian(CogTD3):
         *,
         cost_limit: float = 0.05,
         lambda_init: float = 0.1,
-        lambda_lr: float = 3e-3,
+        lambda_lr: float = 1e-2,
         **kwargs,
     ) -> None:
         if not lambda_init > 0:
@@ -70,7 +71,7 @@ class TD3Lagrangian(CogTD3):
         self.log_lambda = th.tensor(
             math.log(self.lambda_init), device=self.device, requires_grad=True
         )
-        self.lambda_optimizer = th.optim.Adam([self.log_lambda], lr=self.lambda_lr)
+        self.lambda_optimizer = th.optim.SGD([self.log_lambda], lr=self.lambda_lr)
 
     @property
     def multiplier(self) -> float:
@@ -89,8 +90,8 @@ class TD3Lagrangian(CogTD3):
         return sum(F.mse_loss(q, target) for q in current)
 
     def update_multiplier(self, mean_cost: float) -> float:
-        """One ascent step on ``lambda * (mean_cost - cost_limit)``; returns the new lambda."""
-        loss = -self.log_lambda.exp() * (float(mean_cost) - self.cost_limit)
+        """One ascent step on ``log_lambda * (mean_cost - cost_limit)``; returns the new lambda."""
+        loss = -self.log_lambda * (float(mean_cost) - self.cost_limit)
         self.lambda_optimizer.zero_grad()
         loss.backward()
         self.lambda_optimizer.step()
