@@ -62,3 +62,39 @@ def cleaned_root(tmp_path_factory) -> Path:
     outcomes = preprocess_dataset(root, load_config(), n_jobs=2, report=False)
     assert all(o.status == "done" for o in outcomes), [o.error for o in outcomes]
     return root
+
+
+#: The reward-model fixtures' simulation, with the simulator's P3 defaults: whether a trial
+#: induces a P3 follows what the frames show (criticality: the gap and its closing), see
+#: docs/simulator.md.
+REWARD_SIMULATION = dict(n_subjects=5, seed=11, duration_s=75.0, sessions="braking")
+
+
+@pytest.fixture(scope="session")
+def reward_root(tmp_path_factory) -> Path:
+    """Five participants, the braking sessions, 75 s each: the reward model's dataset."""
+    from cogdata.simulate import SimulationConfig, simulate_dataset
+
+    root = tmp_path_factory.mktemp("reward") / "dataset"
+    simulate_dataset(root, SimulationConfig(**REWARD_SIMULATION), n_jobs=2)
+    return root
+
+
+@pytest.fixture(scope="session")
+def export_dir(reward_root, tmp_path_factory) -> Path:
+    """The labelled frame export of ``reward_root`` (truth labels, :mod:`reward_export`)."""
+    from reward_export import make_export
+
+    return make_export(reward_root, tmp_path_factory.mktemp("reward-export") / "export")
+
+
+@pytest.fixture(scope="session")
+def trained(export_dir, tmp_path_factory) -> Path:
+    """``cogreward train-reward`` of the light model with the shuffled-label control (shared by
+    the reward-model tests and the RL benchmark's tests)."""
+    from cogreward.cli import main
+
+    out = tmp_path_factory.mktemp("reward-model") / "light"
+    rc = main(["train-reward", str(export_dir), "--out", str(out), "--shuffled-control", "-q"])
+    assert rc == 0
+    return out

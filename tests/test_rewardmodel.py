@@ -25,32 +25,8 @@ from rewardmodel import CheckpointError, CognitiveReward, checkpoint, load_model
 from rewardmodel.models import MODEL_NAMES, build_model
 from rewardmodel.speed import random_stacks
 
-#: Simulation of the module, with the simulator's P3 defaults: whether a trial induces a P3
-#: follows what the frames show (criticality: the gap and its closing), see docs/simulator.md.
-SIMULATION = dict(n_subjects=5, seed=11, duration_s=75.0, sessions="braking")
-
-
-@pytest.fixture(scope="module")
-def reward_root(tmp_path_factory) -> Path:
-    from cogdata.simulate import SimulationConfig, simulate_dataset
-
-    root = tmp_path_factory.mktemp("reward") / "dataset"
-    simulate_dataset(root, SimulationConfig(**SIMULATION), n_jobs=2)
-    return root
-
-
-@pytest.fixture(scope="module")
-def export_dir(reward_root, tmp_path_factory) -> Path:
-    return make_export(reward_root, tmp_path_factory.mktemp("reward-export") / "export")
-
-
-@pytest.fixture(scope="module")
-def trained(export_dir, tmp_path_factory) -> Path:
-    """``cogreward train-reward`` of the light model with the shuffled-label control."""
-    out = tmp_path_factory.mktemp("reward-model") / "light"
-    rc = main(["train-reward", str(export_dir), "--out", str(out), "--shuffled-control", "-q"])
-    assert rc == 0
-    return out
+# The labelled dataset, its export and the trained light model (``reward_root``,
+# ``export_dir``, ``trained``) are session fixtures in conftest.py (the RL tests reuse the model).
 
 
 def _cv(trained: Path) -> pd.DataFrame:

@@ -1,0 +1,163 @@
+"""``cogreward bench-rl``: table, figures, provenance, resume and refusals; a slow learning test."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+
+pytest.importorskip("gymnasium")
+pytest.importorskip("highway_env")
+pytest.importorskip("stable_baselines3")
+
+from cogdata import io  # noqa: E402
+from cogdata.safety import OutputError, temp_prefix  # noqa: E402
+from cogreward.cli import main  # noqa: E402
+from rl_demo import bench  # noqa: E402
+from rl_demo.presets import PRESETS  # noqa: E402
+
+#: Smaller than ``smoke``: 150 training steps (50 gradient steps), one evaluation episode.
+TINY = PRESETS["smoke"].replace(
+    name="tiny",
+    total_timesteps=150,
+    eval_episodes=1,
+    route_length_m=40.0,
+    attention_frames=(2, 5),
+    td3={**PRESETS["smoke"].td3, "learning_starts": 100, "batch_size": 8},
+)
+
+
+@pytest.fixture(scope="module")
+def bench_out(trained, tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench") / "out"
+    table = bench.run_benchmark(
+        out, preset=TINY, methods=["vanilla", "ours"], scenarios=["braking"],
+        reward_model=trained, progress=False,
+    )  # fmt: skip
+    return out, table
+
+
+def test_bench_writes_table_figures_and_provenance(bench_out, trained):
+    out, table = bench_out
+    assert list(table["method"]) == ["vanilla", "ours"]
+    assert set(table.columns) >= {"RC_mean", "RC_std", "IP_mean", "DS_mean", "n_seeds"}
+    for name in ("table2.csv", "table2.md", "runs.csv", "curves.png", "attention.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert "| braking | ours |" in (out / "table2.md").read_text()
+    runs = pd.read_csv(out / "runs.csv")
+    # DS = RC x IP per episode; with one episode per run the run's figures obey it exactly.
+    np.testing.assert_allclose(runs["DS"], runs["RC"] * runs["IP"])
+    ours = out / "runs" / "braking-ours-seed0"
+    record = json.loads((ours / "provenance.json").read_text())
+    assert record["seed"] == 0 and "stable-baselines3" in record["versions"]
+    assert record["parameters"]["reward_model_sha256"] == bench.model_checksum(trained)
+    names = {os.path.basename(e["path"]) for e in record["inputs"]}
+    assert "model.safetensors" in names
+    summary = json.loads((ours / "summary.json").read_text())
+    assert summary["r_cog_s"] > 0 and 0 < summary["r_cog_share"] < 1
+    vanilla = json.loads((out / "runs" / "braking-vanilla-seed0" / "config.json").read_text())
+    assert vanilla["reward_model"] is None and vanilla["beta"] == 0.0
+    with np.load(ours / "attention.npz") as data:
+        assert data["maps"].shape == (2, 45, 80) and data["frames"].shape == (2, 3, 45, 80)
+
+
+def test_bench_resumes_reuses_and_never_mixes(bench_out, trained, monkeypatch):
+    out, _ = bench_out
+    runs_dir = out / "runs"
+    # A killed run's leftover (its owner, a dead process) and nothing else to do: the finished
+    # runs are reused without training anything, the leftover removed.
+    stale = runs_dir / f"{temp_prefix('braking-ours-seed0')}999999999-abc"
+    stale.mkdir()
+    (stale / "config.json").write_text("{}")
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a finished run was redone")
+
+    monkeypatch.setattr(bench, "run_one", no_training)
+    before = (out / "table2.csv").read_text()
+    bench.run_benchmark(out, preset=TINY, methods=["vanilla", "ours"], scenarios=["braking"],
+                        reward_model=trained, progress=False)  # fmt: skip
+    assert not stale.exists()
+    assert (out / "table2.csv").read_text() == before
+    # Another configuration for a finished run is refused, not mixed in.
+    other = TINY.replace(total_timesteps=160)
+    with pytest.raises(OutputError, match="another configuration"):
+        bench.run_benchmark(out, preset=other, methods=["vanilla"], scenarios=["braking"],
+                            progress=False)  # fmt: skip
+
+
+def test_finished_run_is_recognised_by_its_provenance(tmp_path):
+    config = {"a": 1}
+    run = tmp_path / "run"
+    run.mkdir()
+    io.write_json(run / "config.json", config)
+    io.write_json(run / "summary.json", {"DS": 1.0})
+    assert bench.finished_run(run, config, overwrite=False) is None  # no provenance: not done
+    io.write_json(run / "provenance.json", {"tool": "x"})
+    assert bench.finished_run(run, config, overwrite=False) == {"DS": 1.0}
+    assert bench.finished_run(run, {"a": 2}, overwrite=True) is None
+
+
+def test_cli_refusals(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["bench-rl", "--out", str(out), "--methods", "ours", "-q"]) == 2
+    assert "needs --reward-model" in capsys.readouterr().err
+    assert main(["bench-rl", "--out", str(out), "--methods", "nope", "-q"]) == 2
+    assert "unknown method 'nope'" in capsys.readouterr().err
+    assert main(["bench-rl", "--out", str(out), "--scenarios", "mars", "-q"]) == 2
+    assert "not available" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["bench-rl", "--out", str(out), "--seeds", "1,x"])
+    assert exc.value.code == 2
+    assert not out.exists()
+    (tmp_path / "notmine").mkdir()
+    (tmp_path / "notmine" / "data.txt").write_text("x")
+    assert main(["bench-rl", "--out", str(tmp_path / "notmine"), "--methods", "vanilla"]) == 2
+    assert "not an output of" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_td3_lowers_collision_rate_on_low_dimensional_braking():
+    """A few thousand steps of TD3 (MLP) on braking with [gap, v, v_lead, ttc] observations."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3.common.noise import NormalActionNoise
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    import rl_demo.envs  # noqa: F401
+    from rl_demo.algos import CogTD3
+    from rl_demo.lowdim import LowDimBraking
+
+    torch.set_num_threads(1)
+
+    def make(map_name="train"):
+        return LowDimBraking(gym.make("cogreward/EmergencyBraking-v0", map=map_name,
+                                      route_length_m=120.0, oncoming_traffic=False))  # fmt: skip
+
+    def collision_rate(model, episodes=10):
+        """Share of evaluation episodes with a collision, and the mean route completion."""
+        env, crashes, completion = make("eval"), 0, 0.0
+        for k in range(episodes):
+            obs, info = env.reset(seed=500 + k)
+            done = False
+            while not done:
+                action = model(obs)
+                obs, _, terminated, truncated, info = env.step(action)
+                done = terminated or truncated
+            crashes += info["crashed"]
+            completion += info["route_completion"] / episodes
+        return crashes / episodes, completion
+
+    venv = DummyVecEnv([make])
+    venv.seed(0)
+    model = CogTD3("MlpPolicy", venv, seed=0, learning_starts=500, batch_size=128,
+                   action_noise=NormalActionNoise(np.zeros(1), np.full(1, 0.2)))  # fmt: skip
+    full_throttle, _ = collision_rate(lambda o: np.ones(1, dtype=np.float32))
+    model.learn(6000)
+    trained, completion = collision_rate(lambda o: model.predict(o, deterministic=True)[0])
+    assert full_throttle >= 0.5  # the task is not trivial
+    # It learned to follow: few collisions, and not by standing still (route mostly driven).
+    assert trained <= 0.2 and completion >= 0.5
