@@ -56,6 +56,7 @@ demo: $(STAMP)
 	$(BIN)/cogreward labels $(DEMO)/dataset
 	$(BIN)/cogreward export $(DEMO)/dataset --out $(DEMO)/frames --overwrite
 	$(BIN)/cogreward train-reward $(DEMO)/frames --out $(DEMO)/model --models light --shuffled-control --overwrite
+	$(BIN)/cogreward bench-rl --out $(DEMO)/bench-rl --preset smoke --reward-model $(DEMO)/model --dataset $(DEMO)/dataset --overwrite -q
 	@echo
 	@echo "demo outputs:"
 	@echo "  dataset       $(DEMO)/dataset"
@@ -66,6 +67,8 @@ demo: $(STAMP)
 	@echo "  frames        $(DEMO)/frames (manifest.parquet, frames.npy)"
 	@echo "  reward model  $(DEMO)/model (summary.md: the CV table)"
 	@cat $(DEMO)/model/summary.md 2>/dev/null || true
+	@echo "  RL benchmark  $(DEMO)/bench-rl (table2.md, curves.png, attention.png; runs/ per run)"
+	@cat $(DEMO)/bench-rl/table2.md 2>/dev/null || true
 
 bench: $(STAMP)
 	for f in bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done

@@ -564,7 +564,8 @@ def plot_curves(path: Path, runs_dir: Path, specs: Sequence[RunSpec]) -> None:
         axes[0, col].set_ylabel("episode return")
         axes[1, col].set_ylabel("collision rate (rolling)")
         axes[1, col].set_xlabel("training steps")
-        axes[0, col].legend(fontsize=8)
+        if axes[0, col].get_legend_handles_labels()[0]:
+            axes[0, col].legend(fontsize=8)
     fig.tight_layout()
     with io.atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=100)
