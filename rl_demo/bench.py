@@ -116,8 +116,8 @@ def _td3_kwargs(config: dict) -> dict:
 def _policy(config: dict):
     from .policy import TTCTD3Policy
 
-    name = config.get("policy", "TTCTD3Policy")
-    return TTCTD3Policy if name == "TTCTD3Policy" else name
+    policy = config.get("policy", TTCTD3Policy)
+    return TTCTD3Policy if policy == "TTCTD3Policy" else policy
 
 
 def build_td3(env, config: dict, seed: int, td3_class=None, **context):
@@ -332,8 +332,13 @@ def run_one(spec: RunSpec, runs_dir: str | Path, progress: bool = False) -> dict
 
         reward = CognitiveReward.load(spec.reward_model, device="cpu")
         venv = wrapper = CognitiveRewardVecEnv(venv, reward, beta=spec.beta)
-    context = {"dataset": spec.dataset} if spec.dataset else {}
-    build_config = {"policy": config["policy"], "td3": dict(preset.td3)}
+    from .algos.td3 import CogTD3
+    from .policy import TTCTD3Policy
+
+    # Every method gets the same network and TD3 class (the builders of rl_demo.algos take
+    # them as config["policy"] and context["td3_class"]) and SB3-ready TD3 arguments.
+    context = {"td3_class": CogTD3, **({"dataset": spec.dataset} if spec.dataset else {})}
+    build_config = {"policy": TTCTD3Policy, "td3": _td3_kwargs({"td3": preset.td3})}
     model = method.builder()(venv, build_config, spec.seed, **context)
     log = _EpisodeLog(preset.n_envs, preset.total_timesteps, progress, spec.name)
     t_train = time.perf_counter()
