@@ -14,7 +14,8 @@ export OMP_NUM_THREADS ?= 1
 
 help:
 	@echo "make demo      create .venv, install, simulate, clean, ERP statistics + figures, labels,"
-	@echo "               frame export and reward-model CV on a small dataset (~10 min on 2 cores)"
+	@echo "               frame export and reward-model CV on a small dataset (~10 min on 2 cores),"
+	@echo "               then the RL benchmark's smoke preset with that reward model (bench-rl)"
 	@echo "make realdata  fetch the real EEG test recordings into .realdata/ (make install does)"
 	@echo "make test      create .venv if needed, run the test suite (without slow tests)"
 	@echo "make test-all  the whole suite, slow tests included"
