@@ -161,3 +161,21 @@ def test_td3_lowers_collision_rate_on_low_dimensional_braking():
     assert full_throttle >= 0.5  # the task is not trivial
     # It learned to follow: few collisions, and not by standing still (route mostly driven).
     assert trained <= 0.2 and completion >= 0.5
+
+
+def test_grid_runs_on_a_dask_cluster(tmp_path, monkeypatch):
+    """``--scheduler``: the runs go to the cluster's workers and their summaries come back."""
+    distributed = pytest.importorskip("dask.distributed")
+
+    def fake_run(spec, runs_dir, progress=False):
+        return {"scenario": spec.scenario, "method": spec.method, "seed": spec.seed,
+                "runs_dir": str(runs_dir), "worker": distributed.get_worker().address}  # fmt: skip
+
+    monkeypatch.setattr(bench, "run_one", fake_run)
+    specs = [bench.RunSpec("braking", "vanilla", seed, TINY) for seed in (0, 1)]
+    with distributed.LocalCluster(n_workers=1, processes=False, dashboard_address=None) as cluster:
+        out = bench._run_grid(specs, tmp_path, 1, cluster.scheduler_address, progress=False)
+        workers = {w.address for w in cluster.workers.values()}
+    assert sorted(r["seed"] for r in out) == [0, 1]
+    assert {r["worker"] for r in out} <= workers
+    assert all(r["runs_dir"] == str(tmp_path) for r in out)
