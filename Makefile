@@ -14,7 +14,8 @@ export OMP_NUM_THREADS ?= 1
 
 help:
 	@echo "make demo      create .venv, install, simulate, clean, ERP statistics + figures, labels,"
-	@echo "               frame export and reward-model CV on a small dataset (~10 min on 2 cores)"
+	@echo "               frame export and reward-model CV on a small dataset (~10 min on 2 cores),"
+	@echo "               then the RL benchmark's smoke preset with that reward model (bench-rl)"
 	@echo "make realdata  fetch the real EEG test recordings into .realdata/ (make install does)"
 	@echo "make test      create .venv if needed, run the test suite (without slow tests)"
 	@echo "make test-all  the whole suite, slow tests included"
@@ -56,6 +57,7 @@ demo: $(STAMP)
 	$(BIN)/cogreward labels $(DEMO)/dataset
 	$(BIN)/cogreward export $(DEMO)/dataset --out $(DEMO)/frames --overwrite
 	$(BIN)/cogreward train-reward $(DEMO)/frames --out $(DEMO)/model --models light --shuffled-control --overwrite
+	$(BIN)/cogreward bench-rl --out $(DEMO)/bench-rl --preset smoke --reward-model $(DEMO)/model --dataset $(DEMO)/dataset --overwrite -q
 	@echo
 	@echo "demo outputs:"
 	@echo "  dataset       $(DEMO)/dataset"
@@ -66,6 +68,8 @@ demo: $(STAMP)
 	@echo "  frames        $(DEMO)/frames (manifest.parquet, frames.npy)"
 	@echo "  reward model  $(DEMO)/model (summary.md: the CV table)"
 	@cat $(DEMO)/model/summary.md 2>/dev/null || true
+	@echo "  RL benchmark  $(DEMO)/bench-rl (table2.md, curves.png, attention.png; runs/ per run)"
+	@cat $(DEMO)/bench-rl/table2.md 2>/dev/null || true
 
 bench: $(STAMP)
 	for f in bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
