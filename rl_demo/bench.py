@@ -313,6 +313,7 @@ def evaluate(model, env_id: str, episodes: int, *, seed0: int = 10_000, attentio
 def run_one(spec: RunSpec, runs_dir: str | Path, progress: bool = False) -> dict:
     """Train, evaluate and write one run (atomically); returns its summary."""
     import torch
+    from stable_baselines3.common.logger import Logger
 
     from .cog import CognitiveRewardVecEnv
 
@@ -340,6 +341,9 @@ def run_one(spec: RunSpec, runs_dir: str | Path, progress: bool = False) -> dict
     context = {"td3_class": CogTD3, **({"dataset": spec.dataset} if spec.dataset else {})}
     build_config = {"policy": TTCTD3Policy, "td3": _td3_kwargs({"td3": preset.td3})}
     model = method.builder()(venv, build_config, spec.seed, **context)
+    # SB3's default logger (configure() with folder=None) makes an empty SB3-<time> folder in
+    # the system's temp directory on every learn(); the run keeps its own episode log instead.
+    model.set_logger(Logger(folder=None, output_formats=[]))
     log = _EpisodeLog(preset.n_envs, preset.total_timesteps, progress, spec.name)
     t_train = time.perf_counter()
     model.learn(preset.total_timesteps, callback=log.callback)
