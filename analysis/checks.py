@@ -62,6 +62,18 @@ def one_line(exc: BaseException) -> str:
     return text[0] if text else type(exc).__name__
 
 
+def eeg_positions_missing(info) -> list[str]:
+    """The EEG channels of ``info`` without a position (none set, or all zeros)."""
+    import mne
+
+    out = []
+    for i in mne.pick_types(info, eeg=True, exclude=()):
+        loc = info["chs"][i]["loc"][:3]
+        if not np.all(np.isfinite(loc)) or np.allclose(loc, 0):
+            out.append(info["ch_names"][i])
+    return out
+
+
 def nearest_standard_channels(info, wanted=("Cz", "Pz")) -> list[str]:
     """``wanted`` (10-05 names) where the recording has them, else for each the EEG channel
     whose direction from the montage's centre is nearest to the name's standard position

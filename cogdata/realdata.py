@@ -71,6 +71,9 @@ class RealRecording:
     manufacturer: str = "n/a"
     authors: tuple[str, ...] = ()
     references: tuple[str, ...] = ()
+    #: For a Debian binary package: the pool URLs of its ``.deb`` (``sdist`` is then the
+    #: ``.deb`` file name and ``members`` are paths inside its ``data.tar``); empty for PyPI.
+    urls: tuple[str, ...] = ()
 
 
 #: MNE-Python's ``test_raw.fif`` (a 24-s crop of the MNE "sample" recording: 60 EEG channels,
@@ -102,7 +105,54 @@ MNE_SAMPLE_AV = RealRecording(
     ),
 )
 
-RECORDINGS: tuple[RealRecording, ...] = (MNE_SAMPLE_AV,)
+#: The Graz BCI motor-imagery sample session of BioSig's ERDS-map example (``t310_ERDSMaps``),
+#: as shipped in Debian's ``octave-biosig`` 2.5.0 binary package: GDF, 256 Hz, 380.5 s, three
+#: EEG channels over the sensorimotor cortex and a fourth of unknown kind, 40 trials (cue left
+#: or right hand, beep, fixation cross), recorded in Graz (50 Hz mains) in 2007.
+GRAZ_BCI_MI = RealRecording(
+    name="graz_bci_mi",
+    package="octave-biosig",
+    version="2.5.0-1+b1",
+    sdist="octave-biosig_2.5.0-1+b1_amd64.deb",
+    sdist_sha256="e3f9d4ccdb31574db1de521697f393ce8546589e9090c70acda45972dc813e91",
+    members={
+        "./usr/share/octave/site/m/biosig/t310_ERDSMaps/sample.gdf": (
+            "sample.gdf",
+            "ec71e5eab48c217fb40a4f0dc41657f25701071e36e1d41d9b7bc434b4beae4f",
+        ),
+    },
+    licence="GPL-3.0-or-later (Debian octave-biosig; the ERDS example is GPL-2+ by C. Brunner)",
+    description="Graz BCI motor imagery (cue left/right hand), 380 s, 3 EEG + 1 unknown, 256 Hz",
+    manufacturer="n/a",  # g.tec amplifiers were used in Graz then, but the file does not say
+    authors=("Clemens Brunner", "The BioSig project (Alois Schloegl et al.)"),
+    references=(
+        "BioSig for Octave, t310_ERDSMaps/sample.gdf, Debian package octave-biosig 2.5.0",
+        "Pfurtscheller & Lopes da Silva (1999), Event-related EEG/MEG synchronization and "
+        "desynchronization, Clin. Neurophysiol. 110:1842-1857 (ERD/ERS)",
+    ),
+    urls=(
+        "https://deb.debian.org/debian/pool/main/b/biosig/octave-biosig_2.5.0-1+b1_amd64.deb",
+        "http://deb.debian.org/debian/pool/main/b/biosig/octave-biosig_2.5.0-1+b1_amd64.deb",
+    ),
+)
+
+RECORDINGS: tuple[RealRecording, ...] = (MNE_SAMPLE_AV, GRAZ_BCI_MI)
+
+#: GDF event codes of the Graz paradigm (BioSig's ``doc/eventcodes.txt`` in the same package:
+#: 0x0300 start of trial, 0x0301/0x0302 cue class 1 left hand / class 2 right hand, 0x030D
+#: continuous feedback onset, 0x0311 beep, 0x0312 cross on screen), with BIDS trial types.
+GRAZ_EVENT_NAMES = {
+    "768": "trial_start",
+    "769": "cue/left",
+    "770": "cue/right",
+    "781": "feedback",
+    "785": "beep",
+    "786": "fixation",
+}
+GRAZ_EVENT_ID = {
+    "trial_start": 768, "cue/left": 769, "cue/right": 770, "feedback": 781, "beep": 785,
+    "fixation": 786,
+}  # fmt: skip
 
 #: Event codes of the MNE sample paradigm (MNE's documentation of the sample dataset).
 MNE_SAMPLE_EVENT_ID = {
@@ -164,6 +214,8 @@ def fetch(rec: RealRecording, base: Path | None = None, *, timeout_s: float = 60
     base.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=base, prefix=f".{rec.name}-") as tmp:
         tmp = Path(tmp)
+        if rec.urls:
+            return _fetch_deb(rec, base, tmp, timeout_s=timeout_s)
         cmd = [
             sys.executable, "-m", "pip", "download", "--no-deps", "--no-binary", ":all:",
             "--no-build-isolation", "--quiet", "--dest", str(tmp),
@@ -208,6 +260,106 @@ def fetch(rec: RealRecording, base: Path | None = None, *, timeout_s: float = 60
     return found
 
 
+def _download(urls: tuple[str, ...], dest: Path, *, timeout_s: float) -> None:
+    """Download the first of ``urls`` that answers into ``dest`` (ConnectionError if none)."""
+    import urllib.error
+    import urllib.request
+
+    errors = []
+    for url in urls:
+        try:
+            with urllib.request.urlopen(url, timeout=timeout_s) as resp, open(dest, "wb") as f:
+                shutil.copyfileobj(resp, f)
+            return
+        except (urllib.error.URLError, OSError) as exc:
+            errors.append(f"{url}: {exc}")
+    raise ConnectionError("; ".join(errors) or "no URL")
+
+
+def _deb_data_tar(deb: Path) -> tarfile.TarFile:
+    """The ``data.tar.*`` member of a Debian package (an ``ar`` archive), opened for reading.
+
+    The ``ar`` format is a 8-byte magic and then, per member, a 60-byte header (name in bytes
+    0-16, decimal size in bytes 48-58) and the data padded to an even length; no ``dpkg`` needed.
+    """
+    import io
+
+    with open(deb, "rb") as f:
+        if f.read(8) != b"!<arch>\n":
+            raise ValueError(f"{deb.name} is not a Debian package (no ar magic)")
+        while header := f.read(60):
+            name = header[:16].decode("ascii").strip().rstrip("/")
+            size = int(header[48:58].decode("ascii").strip())
+            data = f.read(size)
+            if size % 2:
+                f.read(1)
+            if name.startswith("data.tar"):
+                return tarfile.open(fileobj=io.BytesIO(data), mode="r:*")
+    raise ValueError(f"{deb.name} has no data.tar member")
+
+
+def _fetch_deb(rec: RealRecording, base: Path, tmp: Path, *, timeout_s: float) -> Path:
+    """Fetch ``rec`` from a Debian pool: the ``.deb`` over http(s), checksums, extraction."""
+    archive = tmp / rec.sdist
+    _download(rec.urls, archive, timeout_s=timeout_s)
+    if _sha256(archive) != rec.sdist_sha256:
+        raise ValueError(
+            f"{rec.sdist}: SHA-256 does not match the pinned one; the mirror serves another "
+            "file than the one tested: do not use it"
+        )
+    staging = tmp / rec.name
+    staging.mkdir()
+    with _deb_data_tar(archive) as tar:
+        for member, (name, sha) in rec.members.items():
+            src = tar.extractfile(member)
+            if src is None:
+                raise ValueError(f"{rec.sdist} has no file {member}")
+            with open(staging / name, "wb") as dst:
+                shutil.copyfileobj(src, dst)
+            if _sha256(staging / name) != sha:
+                raise ValueError(f"{member} in {rec.sdist}: SHA-256 does not match")
+    final = base / rec.name
+    if final.exists():
+        shutil.rmtree(final)
+    staging.rename(final)
+    found = fetched_path(rec, base)
+    assert found is not None
+    return found
+
+
+def read_graz_bci_mi(folder: Path):
+    """The Graz motor-imagery session as MNE reads it, in volts, named and typed.
+
+    The GDF stores the samples in microvolts but its header gives no unit code (MNE then takes
+    them as volts: a standard deviation of about 4 "V"); they are scaled by 1e-6 here. Channels
+    1-3 are EEG (they correlate 0.55-0.77 with each other, in the order of a left-to-right
+    row, as the ERDS example's montage ``[1 1 1 1]`` lays them out; the file does not name the
+    sites: by the Graz protocol they are C3, Cz and C4, which is not verified and so not used as
+    names). "Channel 5" correlates with none of them (|r| < 0.03 at 1-40 Hz) and has a flatter
+    spectrum: its kind is unknown, it is typed ``misc``. The participant's name in the header is
+    removed (``subject_info`` dropped) and the recording date kept out of the BIDS copy.
+
+    Returns
+    -------
+    raw : mne.io.Raw
+    events : ndarray, shape (n_events, 3)
+    event_id : dict
+    """
+    import mne
+
+    raw = mne.io.read_raw_gdf(folder / "sample.gdf", preload=True, verbose="error")
+    raw.apply_function(lambda x: x * 1e-6, picks="all", channel_wise=False)
+    raw.set_channel_types({"Channel 5": "misc"}, verbose="error")
+    raw.info["line_freq"] = 50.0  # Graz, Austria
+    raw.anonymize(daysback=None, keep_his=False, verbose="error")
+    with raw.info._unlock():
+        raw.info["subject_info"] = None
+    raw.annotations.rename(GRAZ_EVENT_NAMES)
+    events, event_id = mne.events_from_annotations(raw, event_id=GRAZ_EVENT_ID, verbose="error")
+    raw.set_annotations(None)
+    return raw, events, event_id
+
+
 def read_mne_sample_av(folder: Path):
     """The EEG, EOG and trigger channels of the MNE sample crop, with its events.
 
@@ -244,12 +396,17 @@ def write_bids(rec: RealRecording, root: Path, *, folder: Path | None = None) ->
     folder = folder or fetched_path(rec)
     if folder is None:
         raise FileNotFoundError(f"{rec.name}: {SKIP_REASON}")
-    if rec is not MNE_SAMPLE_AV:
+    if rec is MNE_SAMPLE_AV:
+        raw, events, event_id = read_mne_sample_av(folder)
+        raw.pick(["eeg", "eog"])  # triggers go to events.tsv
+        task = "audvis"
+    elif rec is GRAZ_BCI_MI:
+        raw, events, event_id = read_graz_bci_mi(folder)
+        task = "motorimagery"
+    else:
         raise ValueError(f"no converter for {rec.name}")
-    raw, events, event_id = read_mne_sample_av(folder)
-    raw.pick(["eeg", "eog"])  # triggers go to events.tsv
     bids_path = mne_bids.BIDSPath(
-        subject="01", task="audvis", datatype="eeg", root=root, suffix="eeg"
+        subject="01", task=task, datatype="eeg", root=root, suffix="eeg"
     )
     mne_bids.write_raw_bids(
         raw, bids_path, events=events, event_id=event_id, format="BrainVision",

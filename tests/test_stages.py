@@ -370,8 +370,8 @@ def test_all_flat_is_refused(short_raw, name, call):
 
 @pytest.mark.parametrize(
     ("name", "call"),
-    [c for c in STAGE_CALLS if c[0] in ("bad_channels", "interpolate", "ica", "run_stages")],
-    ids=["bad_channels", "interpolate", "ica", "run_stages"],
+    [c for c in STAGE_CALLS if c[0] in ("bad_channels", "interpolate", "ica")],
+    ids=["bad_channels", "interpolate", "ica"],
 )
 def test_montage_without_positions_is_refused(short_raw, name, call):
     short_raw.set_montage(None)
@@ -379,6 +379,18 @@ def test_montage_without_positions_is_refused(short_raw, name, call):
     with pytest.raises(ValueError, match=r"no montage position.*set_montage") as exc:
         call(short_raw)
     _one_line(exc)
+
+
+def test_pipeline_without_positions_skips_the_spatial_stages(short_raw):
+    """The stages that need positions refuse such input when called alone (above); the
+    pipeline runs the others and says, per skipped stage, why."""
+    short_raw.set_montage(None)
+    _, findings = run_stages(short_raw)
+    for name in ("bad_channels", "interpolate", "ica"):
+        assert "no EEG channel has a position" in findings[name]["skipped"], findings[name]
+    assert findings["bad_channels"]["bad_channels"] == []
+    for name in ("filter", "resample", "line_noise", "asr"):
+        assert "skipped" not in findings[name], (name, findings[name])
 
 
 OUT_OF_RANGE = [

@@ -349,8 +349,10 @@ def erp_figures(
     subject_column: str = "subject",
     rt_column: str = "reaction_time",
     extra_columns: Sequence[str] = ("lighting",),
+    topomaps: bool = True,
 ) -> dict[str, Figure]:
-    """All figures of the ERP analysis from epochs, ``stats`` and the trial table.
+    """All figures of the ERP analysis from epochs, ``stats`` and the trial table (the scalp
+    maps only with ``topomaps``: they need channel positions).
 
     Parameters
     ----------
@@ -396,11 +398,12 @@ def erp_figures(
         epochs, channels=channels, condition_column=condition_column, conditions=conditions,
         subject_column=subject_column,
     )  # fmt: skip
-    figs["topomaps"] = plot_topomaps(
-        epochs, condition_column=condition_column, conditions=conditions,
-        subject_column=subject_column, channel=channels[-1], window=window,
-        component=component, polarity=polarity,
-    )  # fmt: skip
+    if topomaps:
+        figs["topomaps"] = plot_topomaps(
+            epochs, condition_column=condition_column, conditions=conditions,
+            subject_column=subject_column, channel=channels[-1], window=window,
+            component=component, polarity=polarity,
+        )  # fmt: skip
     if trials is not None and "p3_latency_s" in trials:
         lat = stats.get("latency_rt", {})
         how = {"fractional_area": "50 % area", "woody": "Woody", "peak": "peak"}

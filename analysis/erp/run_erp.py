@@ -129,7 +129,7 @@ def _run_erp(
 ) -> dict:  # fmt: skip
     import matplotlib.pyplot as plt
 
-    from ..checks import nearest_standard_channels
+    from ..checks import eeg_positions_missing, nearest_standard_channels
     from .figures import erp_figures, save_figures
     from .stats import erp_statistics, write_stats
 
@@ -215,6 +215,15 @@ def _run_erp(
         raise ValueError(f"--conditions: {absent} not found in column {condition_column!r} "
                          f"(levels: {', '.join(sorted(present))})")  # fmt: skip
     n_trials = trial_counts(trials)
+    no_pos = eeg_positions_missing(epochs.info)
+    if no_pos:
+        why = f"{len(no_pos)} EEG channel(s) without a position ({', '.join(no_pos[:3])})"
+        steps["topomaps"] = f"skipped: {why}"
+        notes.append(f"scalp maps {steps['topomaps']}")
+        if spatial:
+            spatial = False
+            steps["spatial_cluster_test"] = f"skipped: no channel adjacency: {why}"
+            notes.append(f"spatio-temporal cluster test {steps['spatial_cluster_test']}")
     extra = [
         c for c in ("lighting",)
         if c in md.columns and c != condition_column
@@ -236,7 +245,7 @@ def _run_erp(
     )
     figures = erp_figures(
         epochs, stats, table, condition_column=condition_column, conditions=tuple(conditions),
-        channels=tuple(channels), extra_columns=tuple(extra),
+        channels=tuple(channels), extra_columns=tuple(extra), topomaps=not no_pos,
     )  # fmt: skip
     dest = out_dir(root)
     write_description(root)

@@ -28,12 +28,15 @@ def check_input(raw: mne.io.BaseRaw, *, recording: str = "recording") -> None:
     data = raw.get_data(picks=eeg, start=0, stop=min(raw.n_times, int(raw.info["sfreq"] * 60)))
     if np.all(np.ptp(data, axis=1) < 1e-12):
         raise ValueError(f"{recording}: all EEG channels are flat (no signal); check the file")
+    # a recording without any positions (or with few channels) is cleaned without the
+    # spatial stages (stages.spatial_skip_reason says why); a montage that misses some
+    # channels is refused: most often a channel name the montage does not know
     missing = []
     for idx in eeg:
         loc = raw.info["chs"][idx]["loc"][:3]
         if not np.all(np.isfinite(loc)) or np.allclose(loc, 0):
             missing.append(raw.ch_names[idx])
-    if missing:
+    if missing and len(missing) < len(eeg):
         raise ValueError(
             f"{recording}: channel(s) {', '.join(missing[:5])} have no position in the montage "
             "(unknown channel name or missing electrodes.tsv); fix channels.tsv/electrodes.tsv"
@@ -87,8 +90,11 @@ def clean_raw(raw: mne.io.BaseRaw, config: dict, *, recording: str = "recording"
         "line_noise_reduction_db": findings["line_noise"]["line_noise_reduction_db"],
         "stages": [
             {"name": name, "seconds": f["seconds"], "peak_mb": f["peak_mb"]}
+            | ({"skipped": f["skipped"]} if "skipped" in f else {})
             for name, f in findings.items()
         ],
+        # stage -> why it could not apply to this recording (see stages.spatial_skip_reason)
+        "skipped": {name: f["skipped"] for name, f in findings.items() if "skipped" in f},
         "findings": findings,
     }
     extras = {"raw_before": raw_before, "ica": keep.get("ica"), "components": components}

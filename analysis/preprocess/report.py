@@ -51,6 +51,14 @@ def _psd_figure(raw_before: mne.io.BaseRaw, raw_after: mne.io.BaseRaw, line_db: 
 def _bads_figure(raw_before: mne.io.BaseRaw, bads: list[str]):
     info = raw_before.copy().pick("eeg").info
     info["bads"] = [b for b in bads if b in info["ch_names"]]
+    pos = np.array([ch["loc"][:3] for ch in info["chs"]])
+    if not (np.all(np.isfinite(pos), axis=1) & ~np.all(pos == 0, axis=1)).any():
+        fig, ax = plt.subplots(figsize=(4, 1.5))  # no positions: the channels as a list
+        ax.axis("off")
+        ax.text(0, 0.5, "EEG channels (no positions): " + ", ".join(info["ch_names"]),
+                wrap=True, va="center")  # fmt: skip
+        ax.set_title(f"Bad channels ({len(bads)}): {', '.join(bads) or 'none'}")
+        return fig
     fig = mne.viz.plot_sensors(
         info,
         kind="topomap",
@@ -79,7 +87,10 @@ def report_events(raw: mne.io.BaseRaw, preferred: str = "brake_onset") -> list[s
 
 def _erp_figure(raw_before: mne.io.BaseRaw, raw_after: mne.io.BaseRaw, event: str):
     families = report_events(raw_after, event) or [event]
-    channels = nearest_standard_channels(raw_after.info, ("Cz", "Pz"))
+    try:
+        channels = nearest_standard_channels(raw_after.info, ("Cz", "Pz"))
+    except ValueError:  # no positions and no standard names: the first EEG channels
+        channels = [raw_after.ch_names[i] for i in mne.pick_types(raw_after.info, eeg=True)][:3]
     fig, axes = plt.subplots(
         len(families), len(channels), figsize=(4.5 * len(channels), 3.0 * len(families)),
         layout="constrained", sharey=True, squeeze=False,
@@ -161,6 +172,15 @@ def make_report(
     fig = _psd_figure(raw_before, raw_after, log.get("line_noise_reduction_db"))
     report.add_figure(fig, title="Power spectra, raw vs clean", section="spectra")
     figs.append(fig)
+    skipped = log.get("skipped", {})
+    if skipped:
+        report.add_html(
+            "<ul>"
+            + "".join(f"<li>{html.escape(k)}: {html.escape(v)}</li>" for k, v in skipped.items())
+            + "</ul>",
+            title="Stages skipped, and why",
+            section="stages",
+        )
     fig = _bads_figure(raw_before, log.get("bad_channels", []))
     report.add_figure(
         fig,
@@ -209,9 +229,11 @@ def make_report(
     figs.append(fig)
     stages = log.get("stages", [])
     report.add_html(
-        "<table class='table table-sm'><tr><th>stage</th><th>s</th><th>peak MB</th></tr>"
+        "<table class='table table-sm'><tr><th>stage</th><th>s</th><th>peak MB</th>"
+        "<th>note</th></tr>"
         + "".join(
-            f"<tr><td>{s['name']}</td><td>{s['seconds']:.2f}</td><td>{s['peak_mb']:.0f}</td></tr>"
+            f"<tr><td>{s['name']}</td><td>{s['seconds']:.2f}</td><td>{s['peak_mb']:.0f}</td>"
+            f"<td>{html.escape(s.get('skipped', ''))}</td></tr>"
             for s in stages
         )
         + "</table>",

@@ -40,6 +40,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import mne
+import numpy as np
 
 from . import asr, bad_channels, filtering, ica, line_noise
 from .asr import repair_bursts_asr
@@ -61,6 +62,7 @@ __all__ = [
     "DEFAULTS",
     "ICLABEL_CLASSES",
     "MIN_DURATION_S",
+    "SPATIAL_STAGES",
     "STAGE_ORDER",
     "apply_ica",
     "filter_raw",
@@ -93,6 +95,53 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 
 #: Stage names in the order :func:`run_stages` runs them.
 STAGE_ORDER = tuple(DEFAULTS)
+
+#: Fewest EEG channels the spatial stages need. The bad-channel criteria compare each channel
+#: with a spline prediction from its neighbours (correlation, RANSAC) and with the robust spread
+#: of all channels (deviation); interpolation needs neighbours; ICA + ICLabel need enough
+#: channels for components to separate and a montage for the topographies ICLabel classifies.
+#: 8 is a floor chosen here (a row of 3 sensorimotor channels is far below it); it is no
+#: statement that 8 channels suffice for ICLabel, which was trained on 32+ channel recordings.
+MIN_SPATIAL_CHANNELS = 8
+
+#: The stages that need EEG channel positions and :data:`MIN_SPATIAL_CHANNELS` channels.
+SPATIAL_STAGES = ("bad_channels", "interpolate", "ica")
+
+#: Fewest EEG channels ASR needs: it reconstructs a window's artifact components from the
+#: others, and its own check (``asr.repair_bursts_asr``) refuses fewer than 4 good channels.
+MIN_ASR_CHANNELS = 4
+
+_SKIPPED_FINDINGS: dict[str, dict[str, Any]] = {
+    "asr": {"repaired_s": 0.0, "rejected_s": 0.0},
+    "bad_channels": {"bad_channels": [], "by_criterion": {}},
+    "interpolate": {"interpolated": [], "reference": "as recorded"},
+    "ica": {"n_components": None, "components": [], "removed": []},
+}
+
+
+def spatial_skip_reason(raw: mne.io.BaseRaw) -> str | None:
+    """Why the spatial stages cannot apply to ``raw`` (None when they can).
+
+    A recording with fewer than :data:`MIN_SPATIAL_CHANNELS` EEG channels, or whose EEG
+    channels have no positions at all (no montage: non-standard names and no
+    ``electrodes.tsv``), gets the filter, resampling, line-noise removal and ASR only. A montage
+    that misses only some channels is no reason to skip: :func:`.clean.check_input` refuses it
+    (most often a misspelt channel name) and the stages themselves refuse it.
+    """
+    picks = mne.pick_types(raw.info, eeg=True, exclude=[])
+    missing = [
+        raw.ch_names[p]
+        for p in picks
+        if not np.all(np.isfinite(raw.info["chs"][p]["loc"][:3]))
+        or np.allclose(raw.info["chs"][p]["loc"][:3], 0)
+    ]
+    why = []
+    if picks.size < MIN_SPATIAL_CHANNELS:
+        why.append(f"{picks.size} EEG channel(s), fewer than the {MIN_SPATIAL_CHANNELS} needed")
+    if missing and len(missing) == picks.size:
+        shown = ", ".join(missing[:3]) + (" ..." if len(missing) > 3 else "")
+        why.append(f"no EEG channel has a position ({shown})")
+    return "; ".join(why) or None
 
 
 def _peak_rss_reset() -> bool:
@@ -142,7 +191,10 @@ def run_stages(
     Parameters
     ----------
     raw : mne.io.Raw
-        Preloaded recording (64 EEG channels with positions, volts).
+        Preloaded recording (volts). With fewer than :data:`MIN_SPATIAL_CHANNELS` EEG
+        channels or channels without positions, the :data:`SPATIAL_STAGES` are skipped (and
+        ASR with fewer than :data:`MIN_ASR_CHANNELS` channels): their
+        findings are ``{"skipped": reason, ...}`` with empty results, and a warning says why.
     config : dict | None
         ``{stage: {parameter: value}}`` overriding :data:`DEFAULTS`; the ``ica`` stage covers
         fitting, labelling, dipole fitting and removal.
@@ -164,7 +216,20 @@ def run_stages(
         everything else the process holds, not only the stage's own allocations.
     """
     params = merge_config(config)
-    check_raw(raw, "run_stages", positions=True)
+    check_raw(raw, "run_stages")
+    skip = spatial_skip_reason(raw)
+    n_eeg = len(mne.pick_types(raw.info, eeg=True, exclude=[]))
+    skip_asr = (
+        f"{n_eeg} EEG channel(s), fewer than the {MIN_ASR_CHANNELS} needed"
+        if n_eeg < MIN_ASR_CHANNELS
+        else None
+    )
+    what = {
+        "asr": "ASR (reconstructs artifact components from the other channels)",
+        "bad_channels": "bad-channel detection (neighbour correlation, RANSAC, deviation)",
+        "interpolate": "interpolation and average reference (the recording's reference kept)",
+        "ica": "ICA + ICLabel (components need channels and topographies a montage)",
+    }
     steps: list[tuple[str, Callable[[mne.io.BaseRaw], tuple[mne.io.BaseRaw, dict]]]] = [
         ("filter", lambda r: filter_raw(r, **params["filter"])),
         ("resample", lambda r: resample_raw(r, **params["resample"])),
@@ -178,7 +243,13 @@ def run_stages(
     for name, step in steps:
         reset = _peak_rss_reset()
         started = time.perf_counter()
-        raw, found = step(raw)
+        why = skip if name in SPATIAL_STAGES else skip_asr if name == "asr" else None
+        if why is not None:
+            reason = f"{what[name]} skipped: {why}"
+            logger.warning("%s: %s", name, reason)
+            found = {**_SKIPPED_FINDINGS[name], "skipped": reason}
+        else:
+            raw, found = step(raw)
         found = dict(found)
         found["seconds"] = round(time.perf_counter() - started, 3)
         found["peak_mb"] = round(_peak_rss_mb(), 1)
