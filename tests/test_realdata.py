@@ -276,3 +276,259 @@ def test_erp_command_with_event_types_as_conditions(real_av_clean, capfd):
     written = sorted(p.name for p in figures.iterdir())
     assert written == sorted(Path(n).name for n in stats["figures"].values()), written
     assert "erp_Cz.png" not in written
+
+
+# =========================================== the Graz BCI motor-imagery session (BioSig)
+#
+# Debian's octave-biosig 2.5.0 ships BioSig's ERDS-map example recording (GDF, 256 Hz, 380 s,
+# 3 EEG channels over the sensorimotor cortex without positions and an ECG, 40 trials: cue
+# left / right hand with a beep at 3 s after the trial start, 50 Hz mains in Graz). Facts
+# checked, each with its tolerance:
+#
+# * plain BIDS with PowerLineFrequency 50; validate exits 0; the participant's name, which the
+#   GDF header holds, is in no file of the converted dataset or its derivatives;
+# * preprocess runs: bad channels, ASR (3 < 4 channels), interpolation + reference and ICA are
+#   skipped, each with its reason in the log and the report; no channel is marked bad;
+# * line noise at the recording's own 50 Hz: the median (over the 3 channels) 50 Hz peak over
+#   the spectrum 2-5 Hz beside it is 6.8 dB before (per channel 6.8 / 12.3 / 2.7) and must be
+#   >= 5 dB before and <= 1.5 dB after; the 50 Hz power drops >= 5 dB (median; 7.7 measured);
+#   60 Hz, which the recording does not carry, changes by < 0.5 dB;
+# * the known effect of hand motor imagery (Pfurtscheller & Lopes da Silva 1999): the mu rhythm
+#   (8-12 Hz) desynchronises after the cue, more over the hemisphere contralateral to the
+#   hand. Band power 0.5-4 s after the cue against 2.5-1.5 s before it (the fixation period):
+#   measured -87 % at Channel 3 and -36 % at Channel 1 for the left hand, -81 % at Channel 1
+#   and -75 % at Channel 3 for the right; the test asks >= 50 % ERD at the contralateral
+#   channel for each hand (Channel 3 = right hemisphere for the left hand, Channel 1 for the
+#   right) and the lateralisation log(P3/P1) change lower for the left-hand than for the
+#   right-hand trials (Welch t <= -3). This is also what says Channel 1 / 3 lie over the left
+#   / right hemisphere (C3 / C4 of the Graz layout); the file does not name them.
+# * the beep's auditory N1 is not tested: the visual cue starts at the same instant, and with
+#   40 trials the N1 at Channel 2 (-1.2 uV at 100-150 ms, t = -2.1) is not robust.
+
+GRAZ_NAME = ("H\u00f6fler", "Hoefler", "Eva H")
+GRAZ_EEG = ["Channel 1", "Channel 2", "Channel 3"]
+
+
+@pytest.fixture(scope="session")
+def graz_root(tmp_path_factory) -> Path:
+    folder = realdata.fetched_path(realdata.GRAZ_BCI_MI)
+    if folder is None:
+        pytest.skip(realdata.SKIP_REASON)
+    root = tmp_path_factory.mktemp("real") / "graz_bci_mi"
+    return realdata.write_bids(realdata.GRAZ_BCI_MI, root, folder=folder)
+
+
+@pytest.fixture(scope="session")
+def graz_clean(graz_root) -> dict:
+    from analysis.preprocess.config import load_config
+    from analysis.preprocess.runner import output_paths, preprocess_dataset
+    from cogdata import Dataset
+
+    outcomes = preprocess_dataset(graz_root, load_config())
+    assert [o.status for o in outcomes] == ["done"], [o.error for o in outcomes]
+    rec = Dataset(graz_root).recordings()[0]
+    paths = output_paths(graz_root, rec.key)
+    return {
+        "rec": rec,
+        "paths": paths,
+        "log": json.loads(paths["log"].read_text()),
+        "clean": mne.io.read_raw_fif(paths["clean"], preload=True, verbose="error"),
+    }
+
+
+def test_graz_is_valid_plain_bids_without_the_participants_name(graz_root, capsys):
+    from cogdata.validation import validate
+    from cogreward.cli import main
+
+    assert validate(graz_root) == []
+    assert main(["validate", str(graz_root), "-q"]) == 0
+    assert "valid (plain BIDS EEG)" in capsys.readouterr().out
+    sidecar = json.loads(next(graz_root.rglob("*_eeg.json")).read_text())
+    assert sidecar["PowerLineFrequency"] == 50 and sidecar["EEGChannelCount"] == 3
+    channels = next(graz_root.rglob("*_channels.tsv")).read_text().splitlines()
+    assert [line.split("\t")[:3] for line in channels[1:]] == [
+        [ch, "EEG", "\u00b5V"] for ch in GRAZ_EEG
+    ] + [["Channel 5", "ECG", "\u00b5V"]]
+    events = next(graz_root.rglob("*_events.tsv")).read_text()
+    for name, n in (("cue/left", 20), ("cue/right", 20), ("beep", 40), ("fixation", 40)):
+        assert events.count(f"\t{name}\t") == n, name
+    # the samples were stored in uV without a unit code: converted, they are EEG-sized
+    raw = next(iter(__import__("cogdata").Dataset(graz_root).recordings())).eeg(preload=True)
+    sd = raw.get_data(picks="eeg").std(axis=1)
+    assert np.all((sd > 1e-6) & (sd < 2e-5)), sd
+    # Channel 5 is the ECG: MNE finds regular heart beats in it (372, 58.7 per minute)
+    beats, _, rate = mne.preprocessing.find_ecg_events(raw, ch_name="Channel 5", verbose=False)
+    intervals = np.diff(beats[:, 0]) / raw.info["sfreq"]
+    print(
+        f"ECG: {len(beats)} beats, {rate:.1f}/min, intervals 10-90 % "
+        f"{np.percentile(intervals, 10):.2f}-{np.percentile(intervals, 90):.2f} s"
+    )
+    assert 50 <= rate <= 70 and np.percentile(intervals, 90) / np.percentile(intervals, 10) < 1.3
+
+
+def test_graz_passes_the_official_validator(graz_root):
+    exe = REPO / "node_modules" / ".bin" / "bids-validator"
+    assert exe.exists(), "the BIDS validator is not installed: run `make node` (npm ci)"
+    proc = subprocess.run([str(exe), str(graz_root), "--json"], capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    report = json.loads(proc.stdout.strip().splitlines()[-1] if proc.stdout.strip() else "{}")
+    assert report["issues"]["errors"] == [], report["issues"]["errors"]
+
+
+def test_graz_skipped_stages_are_reported_with_their_reason(graz_clean):
+    log = graz_clean["log"]
+    assert set(log["skipped"]) == {"bad_channels", "asr", "interpolate", "ica"}, log["skipped"]
+    for name in ("bad_channels", "interpolate", "ica"):
+        assert "3 EEG channel(s), fewer than the 8 needed" in log["skipped"][name]
+        assert "no EEG channel has a position" in log["skipped"][name]
+    assert "fewer than the 4 needed" in log["skipped"]["asr"]
+    assert log["bad_channels"] == [] and log["ica"]["removed"] == []
+    html = graz_clean["paths"]["report"].read_text()
+    assert "Stages skipped, and why" in html
+    assert "fewer than the 8 needed" in html
+    # the participant's name is in no file of the dataset, derivatives included
+    files = [p for p in graz_clean["rec"].root.rglob("*") if p.is_file()]
+    assert len(files) >= 10
+    for path in files:
+        data = path.read_bytes()
+        for name in GRAZ_NAME:
+            for enc in ("utf-8", "latin-1"):
+                assert name.encode(enc) not in data, (path, name)
+
+
+def _line_peak(raw, f0: float):
+    """Per channel: the peak within 0.25 Hz of ``f0`` over the median of 2-5 Hz beside it
+    (dB), and the peak power (dB), from 4-s Welch spectra."""
+    psd = raw.compute_psd(method="welch", n_fft=int(4 * raw.info["sfreq"]), fmin=f0 - 6,
+                          fmax=f0 + 6, picks=GRAZ_EEG, verbose=False)  # fmt: skip
+    db, f = 10 * np.log10(psd.get_data()), psd.freqs
+    on, off = np.abs(f - f0) <= 0.25, (np.abs(f - f0) >= 2) & (np.abs(f - f0) <= 5)
+    return db[:, on].max(1) - np.median(db[:, off], axis=1), db[:, on].max(1)
+
+
+def test_graz_line_noise_removed_at_50_hz_only(graz_clean):
+    found = graz_clean["log"]["findings"]["line_noise"]
+    assert found["freqs_removed"] == [50.0, 100.0], found
+    assert found["freqs_source"].startswith("recording"), found["freqs_source"]
+    assert found["excess_line_noise"] == []
+    raw = graz_clean["rec"].eeg(preload=True)
+    clean = graz_clean["clean"]
+    peak_before, power_before = _line_peak(raw, 50.0)
+    peak_after, power_after = _line_peak(clean, 50.0)
+    drop = np.median(power_before - power_after)
+    print(f"50 Hz peak over neighbours {np.round(peak_before, 1)} -> "
+          f"{np.round(peak_after, 1)} dB; power -{drop:.1f} dB (median)")  # fmt: skip
+    assert np.median(peak_before) >= 5.0 and np.median(peak_after) <= 1.5
+    assert drop >= 5.0
+    _, p60_before = _line_peak(raw, 60.0)
+    _, p60_after = _line_peak(clean, 60.0)
+    assert np.all(np.abs(p60_after - p60_before) < 0.5), p60_after - p60_before
+
+
+def _mu_power(clean):
+    events, ids = mne.events_from_annotations(clean, verbose=False)
+    epochs = mne.Epochs(clean, events, {k: ids[k] for k in ("cue/left", "cue/right")},
+                        tmin=-3.0, tmax=5.0, baseline=None, picks=GRAZ_EEG, preload=True,
+                        verbose=False)  # fmt: skip
+    env = epochs.filter(8.0, 12.0, verbose=False).apply_hilbert(envelope=True, verbose=False)
+    t = env.times
+    ref, act = (t >= -2.5) & (t <= -1.5), (t >= 0.5) & (t <= 4.0)
+    out = {}
+    for hand in ("left", "right"):
+        power = env[f"cue/{hand}"].get_data() ** 2
+        out[hand] = (power[:, :, ref].mean(axis=2), power[:, :, act].mean(axis=2))
+    return out
+
+
+def test_graz_mu_desynchronisation_is_contralateral(graz_clean):
+    from scipy import stats
+
+    mu = _mu_power(graz_clean["clean"])
+    erd = {h: 100 * (a.mean(0) / r.mean(0) - 1) for h, (r, a) in mu.items()}
+    print(f"mu ERD % (Channel 1, 2, 3): left hand {np.round(erd['left'])}, "
+          f"right hand {np.round(erd['right'])}")  # fmt: skip
+    assert len(mu["left"][0]) == 20 and len(mu["right"][0]) == 20
+    assert erd["left"][2] <= -50 and erd["right"][0] <= -50
+    # lateralisation: the change of log(P3 / P1) is lower for the left hand (P3 drops more)
+    lat = {h: np.log(a[:, 2] / a[:, 0]) - np.log(r[:, 2] / r[:, 0]) for h, (r, a) in mu.items()}
+    t = stats.ttest_ind(lat["left"], lat["right"], equal_var=False).statistic
+    print(f"lateralisation left vs right: Welch t = {t:.1f}")
+    assert t <= -3.0
+
+
+def test_graz_erp_command_with_the_paradigms_events(graz_clean, capfd):
+    from cogreward.cli import main
+
+    root = graz_clean["rec"].root
+    args = ["erp", str(root), "--conditions", "cue/left,cue/right", "--n-permutations",
+            "200", "--channels", "Channel 1,Channel 3", "--component", "N1",
+            "--peak-window", "0.07,0.2", "-q"]  # fmt: skip
+    assert main(args) == 0
+    out, _ = capfd.readouterr()
+    stats = json.loads((root / "derivatives" / "erp" / "stats.json").read_text())
+    assert stats["conditions_from"] == "event types"
+    assert stats["cluster_test"]["n_trials"] == {"cue/left": 20, "cue/right": 20}
+    assert stats["steps"]["topomaps"].startswith("skipped: 3 EEG channel(s) without")
+    assert stats["steps"]["spatial_cluster_test"].startswith("skipped: no channel adjacency")
+    assert "scalp maps skipped" in out and "spatio-temporal cluster test skipped" in out
+    assert "topomaps" not in stats["figures"] and "erp_Channel 1" in stats["figures"]
+
+
+def _fake_deb(path: Path, member: str, payload: bytes) -> None:
+    """A minimal Debian package: an ar archive with debian-binary and a data.tar.xz."""
+    import io
+    import tarfile
+
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:xz") as tar:
+        info = tarfile.TarInfo(member)
+        info.size = len(payload)
+        tar.addfile(info, io.BytesIO(payload))
+    parts = [(b"debian-binary", b"2.0\n"), (b"data.tar.xz", buf.getvalue())]
+    with open(path, "wb") as f:
+        f.write(b"!<arch>\n")
+        for name, data in parts:
+            header = name.ljust(16) + b"0".ljust(12) + b"0".ljust(6) + b"0".ljust(6)
+            header += b"100644".ljust(8) + str(len(data)).encode().ljust(10) + b"`\n"
+            f.write(header + data + (b"\n" if len(data) % 2 else b""))
+
+
+def test_deb_fetch_extracts_checks_and_fails_in_one_line(tmp_path, capsys, monkeypatch):
+    """The Debian path of `make realdata` without the network: a local .deb by file:// URL is
+    extracted and checksum-checked; a changed .deb is refused; an unreachable mirror is one
+    line and exit 0 (the tests then skip)."""
+    import dataclasses
+    import hashlib
+
+    payload = b"GDF 1.25 a recording"
+    deb = tmp_path / "pkg.deb"
+    _fake_deb(deb, "./usr/share/x/sample.gdf", payload)
+    rec = dataclasses.replace(
+        realdata.GRAZ_BCI_MI, name="fake", sdist="pkg.deb",
+        sdist_sha256=hashlib.sha256(deb.read_bytes()).hexdigest(), urls=(deb.as_uri(),),
+        members={"./usr/share/x/sample.gdf": ("sample.gdf",
+                                              hashlib.sha256(payload).hexdigest())},
+    )  # fmt: skip
+    folder = realdata.fetch(rec, tmp_path / "data")
+    assert (folder / "sample.gdf").read_bytes() == payload
+    assert realdata.fetched_path(rec, tmp_path / "data") == folder
+    changed = dataclasses.replace(rec, name="changed", sdist_sha256="0" * 64)
+    with pytest.raises(ValueError, match="SHA-256 does not match"):
+        realdata.fetch(changed, tmp_path / "data")
+    assert not (tmp_path / "data" / "changed").exists()
+    gone = dataclasses.replace(rec, name="gone", urls=("http://127.0.0.1:9/pkg.deb",))
+    monkeypatch.setattr(realdata, "RECORDINGS", (gone,))
+    assert realdata._main(["fetch", "--dest", str(tmp_path / "data")]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("gone: real data not fetched"), err
+
+
+def test_channels_units_may_be_na():
+    """mne-bids writes units n/a for a MISC channel; BIDS (and its validator) allow it."""
+    import pandas as pd
+
+    from cogdata.schemas_io import check_table
+
+    table = pd.DataFrame({"name": ["C3", "X"], "type": ["EEG", "MISC"], "units": ["uV", None]})
+    assert check_table(table, "channels") == []
+    assert check_table(table.drop(columns="units"), "channels") != []
