@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import scipy.signal
+import scipy.stats
 
 from cogdata.layout import EEG_CHANNELS, EEG_SFREQ, LINE_FREQ
 from cogdata.simulate.eeg import (
@@ -24,6 +25,7 @@ from cogdata.simulate.eeg import (
     EEGParams,
     EEGResult,
     SubjectEEG,
+    background_topographies,
     draw_subject,
     make_info,
     simulate_eeg,
@@ -529,6 +531,47 @@ def test_pops_step_and_decay_on_one_channel(subject):
         assert jump == pytest.approx(amplitude, abs=0.25 * abs(amplitude) + 5.0)
 
 
+# --------------------------------------------------------------------------- background
+
+
+def test_background_is_a_few_dozen_independent_dipoles_ica_can_unmix():
+    """The background is what ICA meets in real EEG: a few dozen dipolar sources with
+    independent, super-Gaussian time courses, plus per-channel noise. With every artifact
+    switched off, picard (extended infomax) with one component per source (30 background +
+    2 alpha) recovers the true background maps: over two participants the median best
+    |correlation| of a true map with a component map is >= 0.95 and >= 75 % of the maps are
+    found at |r| > 0.9 (measured: medians 0.985/0.979, 23/30 and 25/30; the weakest sources,
+    log-normal weights, drown in the electrode noise). The recovered time courses are
+    super-Gaussian (median excess kurtosis > 1; measured 2.9). A sum of hundreds of Gaussian
+    dipoles (the previous background) has excess kurtosis 0.
+    """
+    params = EEGParams(
+        n_bad_channels=(0, 0), muscle_rate_per_min=0.0, pop_rate_per_min=0.0,
+        line_amplitude_uv=(0.0, 0.0), drift_rms_uv=(0.0, 0.0), n1_amplitude_uv=0.0,
+    )  # fmt: skip
+    for seed in (0, 1):
+        rng = np.random.default_rng(seed)
+        subject = draw_subject(rng, params)
+        assert subject.source_index.size == params.background_n_sources == 30
+        result = simulate_eeg(
+            duration_s=120.0, erp_events=None, blinks=None, saccades=None, rng=rng,
+            subject=subject, params=params, sfreq=250.0,
+        )  # fmt: skip
+        raw = result.to_raw().filter(1.0, None, verbose=False)
+        ica = mne.preprocessing.ICA(
+            n_components=subject.source_index.size + 2, method="picard",
+            fit_params={"extended": True, "ortho": False}, max_iter=1000, random_state=0,
+        ).fit(raw, verbose=False)  # fmt: skip
+        true = background_topographies(subject, params)
+        n_true = true.shape[1]
+        corr = np.abs(np.corrcoef(true.T, ica.get_components().T)[:n_true, n_true:])
+        best = corr.max(axis=1)
+        kurtosis = scipy.stats.kurtosis(ica.get_sources(raw).get_data(), axis=1)
+        assert np.median(best) >= 0.95, np.sort(best).round(2)
+        assert np.mean(best > 0.9) >= 0.75, np.sort(best).round(2)
+        assert np.median(kurtosis) > 1.0, np.sort(kurtosis).round(2)
+
+
 # --------------------------------------------------------------------------- determinism, inputs
 
 
@@ -552,6 +595,8 @@ def test_same_generator_state_gives_identical_bytes(subject):
     two = draw_subject(np.random.default_rng(3))
     assert one.alpha_freq_hz == two.alpha_freq_hz
     np.testing.assert_array_equal(one.source_weights, two.source_weights)
+    np.testing.assert_array_equal(one.source_index, two.source_index)
+    np.testing.assert_array_equal(one.source_rhythm_hz, two.source_rhythm_hz)
 
 
 def test_subject_traits_in_documented_ranges():

@@ -3,8 +3,9 @@
 The simulator builds a recording as a sum of components whose every parameter it knows, so that
 the later preprocessing and ERP-statistics stages can be tested against the truth:
 
-* volume-conducted brain activity (1/f background from a few hundred dipoles, occipito-parietal
-  alpha, the P3 and a visual N1) projected through a three-layer sphere head model computed with
+* volume-conducted brain activity (a background of a few dozen dipolar sources with independent,
+  amplitude-modulated 1/f or rhythmic time courses, occipito-parietal alpha, the P3 and a visual
+  N1) projected through a three-layer sphere head model computed with
   MNE and converted to the average reference;
 * ocular artifacts (blinks, horizontal and vertical saccades) from fixed scalp topographies, at
   exactly the times the gaze simulator decided;
@@ -84,21 +85,42 @@ class EEGParams:
     Attributes
     ----------
     background_rms_uv : tuple of float
-        Median over channels of the RMS (uV) of the 1/f background. 6-12 uV with the other
-        components gives the 10-30 uV per channel of a scalp recording, and a 40-trial raw
-        average at Pz whose P3 peak is within about 30 % of the injected amplitude.
+        Median over channels of the RMS (uV) of the background brain sources. 6-12 uV with the
+        other components gives the 10-30 uV per channel of a scalp recording (Pz: see
+        docs/simulator.md), and a 40-trial raw average at Pz whose P3 peak is within about 30 %
+        of the injected amplitude.
     aperiodic_exponent : tuple of float
-        Exponent beta of the background power spectrum ``1 / (f**2 + knee**2) ** (beta / 2)``;
-        scalp EEG has beta of 1-2.
+        Exponent beta of the power spectrum ``1 / (f**2 + knee**2) ** (beta / 2)`` of the
+        broadband background sources; scalp EEG has beta of 1-2.
     aperiodic_knee_hz : float
         Knee (Hz) below which the background spectrum flattens (slower activity is in the drift).
     background_spacing_mm : float
-        Grid spacing (mm) of the background dipoles; 18 mm gives about 330 sources.
+        Spacing (mm) of the grid the background source positions are drawn from (18 mm: about
+        330 candidate positions).
     background_shell_frac : float
-        Background dipoles lie between this fraction of the inner-skull radius and the inner
+        Candidate positions lie between this fraction of the inner-skull radius and the inner
         skull minus 5 mm (a cortical shell).
+    background_n_sources : int
+        Number of background brain sources per participant, each one fixed dipole (position
+        from the grid, orientation ``background_orientation_deg`` about the radial direction).
+        A few dozen independent sources, as the brain components ICA finds in real EEG.
+    background_orientation_deg : float
+        Standard deviation (degrees) of a background dipole's orientation about the radial
+        direction (cortical columns: mostly radial, tilted by the folding).
     source_weight_sigma : float
-        Standard deviation of the log of each background dipole's amplitude (per subject).
+        Standard deviation of the log of each background source's amplitude (per subject).
+    background_rhythmic_fraction : float
+        Fraction of the background sources that are rhythmic (theta or beta, in bursts) rather
+        than broadband 1/f.
+    background_rhythm_hz : tuple of tuple of float
+        Frequency ranges (Hz) a rhythmic source's peak frequency is drawn from (one range
+        chosen uniformly per source): theta and beta.
+    background_envelope_hz : float
+        Bandwidth (Hz) of the slow amplitude modulation of each background source.
+    background_envelope_depth : tuple of float
+        Standard deviation of the log of a source's amplitude envelope, for broadband and for
+        rhythmic sources: log-normal modulation makes the time courses super-Gaussian (heavy
+        tails, kurtosis above 3), the property ICA uses to unmix them.
     alpha_freq_hz : tuple of float
         Individual alpha peak frequency (Hz).
     alpha_rms_uv : tuple of float
@@ -174,6 +196,9 @@ class EEGParams:
         Relative standard deviation of the slow (< 0.05 Hz) common modulation of line amplitude.
     sensor_noise_uv : float
         RMS (uV) of white amplifier noise on every channel.
+    electrode_noise_uv : float
+        RMS (uV) of independent 1/f electrode (skin-electrode interface) noise on every channel,
+        from 0.5 Hz up.
     n_bad_channels : tuple of int
         Smallest and largest number of bad channels per recording (inclusive).
     bad_channel_kinds : tuple of str
@@ -196,7 +221,13 @@ class EEGParams:
     aperiodic_knee_hz: float = 1.0
     background_spacing_mm: float = 18.0
     background_shell_frac: float = 0.5
+    background_n_sources: int = 30
+    background_orientation_deg: float = 30.0
     source_weight_sigma: float = 0.5
+    background_rhythmic_fraction: float = 0.3
+    background_rhythm_hz: tuple[tuple[float, float], ...] = ((4.0, 7.0), (14.0, 25.0))
+    background_envelope_hz: float = 0.5
+    background_envelope_depth: tuple[float, float] = (0.6, 1.0)
     alpha_freq_hz: tuple[float, float] = (8.0, 12.0)
     alpha_rms_uv: tuple[float, float] = (3.0, 8.0)
     alpha_bandwidth_hz: float = 0.8
@@ -231,6 +262,7 @@ class EEGParams:
     line_phase_jitter_rad: float = 0.3
     line_modulation: float = 0.15
     sensor_noise_uv: float = 0.5
+    electrode_noise_uv: float = 1.5
     n_bad_channels: tuple[int, int] = (1, 3)
     bad_channel_kinds: tuple[str, ...] = BAD_CHANNEL_KINDS
     protected_channels: tuple[str, ...] = PROTECTED_CHANNELS
@@ -257,6 +289,15 @@ class EEGParams:
         missing = set(self.protected_channels) - set(EEG_CHANNELS)
         if missing:
             raise ValueError(f"EEGParams.protected_channels names unknown channels {missing}")
+        if self.background_n_sources < 1:
+            raise ValueError(
+                f"EEGParams.background_n_sources={self.background_n_sources} must be >= 1"
+            )
+        if not 0.0 <= self.background_rhythmic_fraction <= 1.0:
+            raise ValueError(
+                f"EEGParams.background_rhythmic_fraction={self.background_rhythmic_fraction} "
+                "must be in [0, 1]"
+            )
         if self.n_bad_channels[0] < 0:
             raise ValueError(f"EEGParams.n_bad_channels={self.n_bad_channels} must be >= 0")
 
@@ -280,11 +321,17 @@ class SubjectEEG:
     alpha_orientations : ndarray, shape (2, 3)
         Their unit orientations.
     background_rms_uv : float
-        Median channel RMS (uV) of the 1/f background.
+        Median channel RMS (uV) of the background brain sources.
     aperiodic_exponent : float
-        Exponent of the background power spectrum.
+        Exponent of the power spectrum of the broadband background sources.
+    source_index : ndarray of int, shape (n_sources,)
+        Position of each background source on the candidate grid of ``EEGParams``.
+    source_orientations : ndarray, shape (n_sources, 3)
+        Unit orientation of each background dipole.
     source_weights : ndarray, shape (n_sources,)
-        Relative amplitude of each background dipole (grid of ``EEGParams``).
+        Relative RMS of each background source.
+    source_rhythm_hz : ndarray, shape (n_sources,)
+        Peak frequency (Hz) of each rhythmic background source; 0 for broadband (1/f) ones.
     p3_position_m : ndarray, shape (3,)
         P3 dipole position (m, head coordinates).
     p3_orientation : ndarray, shape (3,)
@@ -303,7 +350,10 @@ class SubjectEEG:
     alpha_orientations: np.ndarray
     background_rms_uv: float
     aperiodic_exponent: float
+    source_index: np.ndarray
+    source_orientations: np.ndarray
     source_weights: np.ndarray
+    source_rhythm_hz: np.ndarray
     p3_position_m: np.ndarray
     p3_orientation: np.ndarray
     n1_position_m: np.ndarray
@@ -442,6 +492,30 @@ def _dipole_topographies_cached(key: tuple[float, ...]) -> np.ndarray:
     return topo
 
 
+def background_topographies(subject: SubjectEEG, params: EEGParams | None = None) -> np.ndarray:
+    """Scalp maps of a participant's background sources (average reference, unit norm).
+
+    Parameters
+    ----------
+    subject : SubjectEEG
+        The participant (:func:`draw_subject`).
+    params : EEGParams | None
+        The parameters the subject was drawn with; None for the defaults.
+
+    Returns
+    -------
+    topographies : ndarray, shape (64, n_sources)
+        One column per background dipole (``subject.source_index``, oriented as
+        ``subject.source_orientations``), scaled to unit Euclidean norm; the simulator mixes
+        them with ``subject.source_weights`` and the subject's background level.
+    """
+    params = DEFAULT_PARAMS if params is None else params
+    gain, _ = _background_gain(params.background_spacing_mm, params.background_shell_frac)
+    cols = gain.reshape(gain.shape[0], -1, 3)[:, subject.source_index, :]
+    topo = np.einsum("cks,ks->ck", cols, subject.source_orientations)
+    return topo / np.sqrt(np.sum(topo**2, axis=0, keepdims=True))
+
+
 def _dipole_topographies(positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
     """Average-referenced scalp topographies (64, k) of fixed dipoles (V / A m)."""
     key = np.stack([positions, orientations], axis=1).ravel()
@@ -509,7 +583,7 @@ def draw_subject(rng: np.random.Generator, params: EEGParams | None = None) -> S
     -------
     subject : SubjectEEG
         Alpha peak frequency (Hz) and amplitude (uV), background level (uV) and exponent,
-        background dipole weights, P3 dipole position (m; below the Pz/CPz midpoint at
+        background sources (grid positions, orientations, weights, rhythms), P3 dipole position (m; below the Pz/CPz midpoint at
         ``p3_depth_frac`` of the inner-skull radius, jittered) and orientation (radial,
         jittered), N1 and alpha dipoles, blink amplitude (uV).
     """
@@ -525,7 +599,19 @@ def draw_subject(rng: np.random.Generator, params: EEGParams | None = None) -> S
     alpha_rms = float(rng.uniform(*params.alpha_rms_uv))
     background_rms = float(rng.uniform(*params.background_rms_uv))
     exponent = float(rng.uniform(*params.aperiodic_exponent))
-    weights = rng.lognormal(0.0, params.source_weight_sigma, source_rr.shape[0])
+    n_sources = min(int(params.background_n_sources), source_rr.shape[0])
+    source_index = np.sort(rng.choice(source_rr.shape[0], size=n_sources, replace=False))
+    source_ori = np.array(
+        [
+            _jitter_orientation(rng, source_rr[i] - r0, params.background_orientation_deg)
+            for i in source_index
+        ]
+    ).reshape(n_sources, 3)
+    weights = rng.lognormal(0.0, params.source_weight_sigma, n_sources)
+    rhythmic = rng.random(n_sources) < params.background_rhythmic_fraction
+    bands = np.asarray(params.background_rhythm_hz, dtype=float).reshape(-1, 2)
+    band = bands[rng.integers(0, len(bands), n_sources)]
+    rhythm_hz = np.where(rhythmic, rng.uniform(band[:, 0], band[:, 1]), 0.0)
 
     p3_dir = 0.5 * (ch_pos[idx["Pz"]] + ch_pos[idx["CPz"]]) - r0
     p3_pos = _place(r0, inner, p3_dir, params.p3_depth_frac)
@@ -552,7 +638,10 @@ def draw_subject(rng: np.random.Generator, params: EEGParams | None = None) -> S
         alpha_orientations=alpha_ori,
         background_rms_uv=background_rms,
         aperiodic_exponent=exponent,
+        source_index=source_index,
+        source_orientations=source_ori,
         source_weights=weights,
+        source_rhythm_hz=rhythm_hz,
         p3_position_m=p3_pos,
         p3_orientation=p3_ori,
         n1_position_m=n1_pos,
@@ -724,13 +813,17 @@ def simulate_eeg(
        ``noisy_line_fraction``, a line-frequency sinusoid in phase with the channel's line
        noise) or ``bridged`` (copy of the nearest channel that is neither bad nor protected,
        plus ``bridge_noise_uv`` = 0.2 uV white noise). Applied last, to the finished signal.
-    2. **Background**: about 320 dipoles on an 18 mm grid in the cortical shell of a three-layer
-       sphere head model fitted to the montage (MNE forward model, free orientation, each
-       dipole weighted by the subject's ``source_weights``), driven by independent Gaussian
-       noise with power spectrum ``1 / (f**2 + 1) ** (beta / 2)``. Because the source time
-       courses are i.i.d., they are drawn exactly in distribution in the singular-vector basis
-       of the weighted, average-referenced leadfield (rank 63), which needs 63 FFT series instead
-       of one per dipole. Scaled so that the median channel RMS is ``background_rms_uv``.
+    2. **Background**: ``background_n_sources`` (30) fixed dipoles of the subject, at positions
+       drawn from an 18 mm grid in the cortical shell of a three-layer sphere head model
+       fitted to the montage (MNE forward model), oriented radially with 30 degrees of
+       jitter, each with its own independent time course: 70 % broadband with power spectrum
+       ``1 / (f**2 + 1) ** (beta / 2)``, 30 % rhythmic (theta 4-7 Hz or beta 14-25 Hz,
+       spectral peak of 10 % relative width). Every course is multiplied by its own slow
+       (< 0.5 Hz) log-normal envelope (log-SD 0.6 broadband, 1.0 rhythmic: bursts), which
+       makes it super-Gaussian, and scaled to unit RMS times the subject's log-normal
+       ``source_weights``; the sum is scaled so that the median channel RMS is
+       ``background_rms_uv``. Like the brain components of real EEG, these are dipolar and
+       independent, so ICA can unmix them (a sum of hundreds of Gaussian dipoles it cannot).
     3. **Alpha**: two parieto-occipital dipoles (below PO3 and PO4) with independent narrowband
        activity (Gaussian spectral peak at the subject's ``alpha_freq_hz``, sd 0.8 Hz) whose
        amplitude waxes and wanes with a shared log-normal envelope (< 0.2 Hz); RMS
@@ -767,7 +860,9 @@ def simulate_eeg(
     11. **Line noise**: per channel, amplitude 5-20 uV at ``line_freq_hz`` (50 Hz) with a
         common phase plus per-channel jitter (sd 0.3 rad) and a slow common amplitude
         modulation (15 %), plus a second harmonic at 10-30 % of that amplitude.
-    12. **Amplifier noise**: white, ``sensor_noise_uv`` (0.5 uV) RMS on every channel.
+    12. **Amplifier and electrode noise**: white, ``sensor_noise_uv`` (0.5 uV) RMS, plus 1/f
+        (from 0.5 Hz), ``electrode_noise_uv`` (1.5 uV) RMS, independent on every channel: the
+        part of the data no spatial filter can explain (it keeps the data at full rank).
 
     Items 2-7 are volume-conducted and average-referenced (zero channel mean); items 8-12 and
     the bad channels are local to their channels and added after referencing, so the written
@@ -819,11 +914,11 @@ def simulate_eeg(
     if n_samples < 2:
         raise ValueError(f"duration_s={duration_s} at sfreq={sfreq} gives under 2 samples")
     gain, _ = _background_gain(params.background_spacing_mm, params.background_shell_frac)
-    n_sources = gain.shape[1] // 3
-    if subject.source_weights.shape != (n_sources,):
+    n_grid = gain.shape[1] // 3
+    if subject.source_index.size and int(subject.source_index.max()) >= n_grid:
         raise ValueError(
-            f"subject.source_weights has shape {subject.source_weights.shape}, but the "
-            f"background grid of these params has {n_sources} dipoles: draw the subject with "
+            f"subject.source_index reaches {int(subject.source_index.max())}, but the "
+            f"background grid of these params has {n_grid} positions: draw the subject with "
             "the same EEGParams"
         )
 
@@ -894,24 +989,34 @@ def simulate_eeg(
 
     data = np.zeros((n_ch, n_samples), dtype=np.float64)
 
-    # ---- 2. background: i.i.d. 1/f dipoles, drawn in the leadfield's singular basis
-    weighted = gain * np.repeat(subject.source_weights, 3)[None, :]
-    u, s, _ = np.linalg.svd(weighted, full_matrices=False)
-    keep = s > 1e-9 * s[0]
-    mixing = u[:, keep] * s[keep]
+    # ---- 2. background: a few dozen fixed dipoles, each with its own non-Gaussian time course
+    n_src = subject.source_index.size
+    mixing = background_topographies(subject, params) * subject.source_weights[None, :]
     mixing *= subject.background_rms_uv / np.median(np.sqrt(np.sum(mixing**2, axis=1)))
     beta, knee = subject.aperiodic_exponent, params.aperiodic_knee_hz
 
     def aperiodic(f: np.ndarray) -> np.ndarray:
         return (f**2 + knee**2) ** (-beta / 4.0)
 
-    # float32 series (noise only) halve the memory; mixed into float64 data in one pass
-    series = np.empty((mixing.shape[1], n_samples), dtype=np.float32)
-    for start in range(0, mixing.shape[1], _SERIES_BLOCK):
-        stop = min(start + _SERIES_BLOCK, mixing.shape[1])
-        series[start:stop] = _colored_noise(
-            streams.background, stop - start, n_samples, sfreq, aperiodic, dtype=np.float32
-        )
+    env_hz = params.background_envelope_hz
+    depth_broad, depth_rhythm = params.background_envelope_depth
+    series = np.empty((n_src, n_samples), dtype=np.float32)
+    for k in range(n_src):
+        freq = float(subject.source_rhythm_hz[k])
+        if freq > 0:
+            course = _colored_noise(
+                streams.background, 1, n_samples, sfreq,
+                lambda f, fc=freq: np.exp(-0.25 * ((f - fc) / (0.1 * fc)) ** 2),
+            )[0]  # fmt: skip
+            depth = depth_rhythm
+        else:
+            course = _colored_noise(streams.background, 1, n_samples, sfreq, aperiodic)[0]
+            depth = depth_broad
+        env = _colored_noise(
+            streams.background, 1, n_samples, sfreq, lambda f: np.exp(-0.25 * (f / env_hz) ** 2)
+        )[0]
+        course *= np.exp(depth * env)
+        series[k] = course / (np.sqrt(np.mean(course**2)) + 1e-30)
     _add_mixed(data, mixing, series)
     del series
 
@@ -1095,11 +1200,20 @@ def simulate_eeg(
         )
         data[start:stop] += drift_rms[start:stop, None] * series
 
-    # ---- 12. amplifier noise
+    # ---- 12. amplifier noise (white) and electrode noise (1/f from 0.5 Hz), per channel
+    def electrode_spectrum(f: np.ndarray) -> np.ndarray:
+        return np.where(f >= 0.5, 1.0 / np.sqrt(np.maximum(f, 0.5)), 0.0)
+
     for start in range(0, n_ch, _SERIES_BLOCK):
         stop = min(start + _SERIES_BLOCK, n_ch)
         noise = streams.sensor.standard_normal((stop - start, n_samples), dtype=np.float32)
         data[start:stop] += params.sensor_noise_uv * noise
+        if params.electrode_noise_uv > 0:
+            noise = _colored_noise(
+                streams.sensor, stop - start, n_samples, sfreq, electrode_spectrum,
+                dtype=np.float32,
+            )  # fmt: skip
+            data[start:stop] += params.electrode_noise_uv * noise
 
     # ---- 1. (applied) bad channels
     hf_edge = 0.45 * sfreq
