@@ -4,17 +4,23 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEMO   ?= demo_output
+# what `make demo` trims to stay under 10 minutes on 2 cores; `make demo-full` sets them empty /
+# to the study's comparison (spatio-temporal cluster test, ResNet-18 beside the light model)
+DEMO_ERP_FLAGS ?= --no-spatial
+DEMO_MODELS    ?= light
 PYTEST_ARGS ?=
 
 export MPLBACKEND := Agg
 export SDL_VIDEODRIVER := offscreen
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: install realdata node test test-all demo bench lint clean help
+.PHONY: install realdata node test test-all demo demo-full bench lint clean help
 
 help:
 	@echo "make demo      create .venv, install, simulate, clean, ERP statistics + figures, labels,"
 	@echo "               frame export and reward-model CV on a small dataset (~10 min on 2 cores)"
+	@echo "make demo-full the demo plus the spatio-temporal cluster test and ResNet-18 beside the"
+	@echo "               light model on the same folds (about an hour on 2 cores)"
 	@echo "make realdata  fetch the real EEG test recordings into .realdata/ (make install does)"
 	@echo "make test      create .venv if needed, run the test suite (without slow tests)"
 	@echo "make test-all  the whole suite, slow tests included"
@@ -48,14 +54,14 @@ test-all: $(STAMP) node
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 demo: $(STAMP)
-	$(BIN)/cogreward simulate --out $(DEMO)/dataset --subjects 8 --duration-s 150 --seed 0 --n-jobs 2 --overwrite
+	$(BIN)/cogreward simulate --out $(DEMO)/dataset --subjects 8 --duration-s 150 --seed 0 --sessions braking --n-jobs 2 --overwrite
 	$(BIN)/cogreward validate $(DEMO)/dataset
 	$(BIN)/cogreward info $(DEMO)/dataset
 	$(BIN)/cogreward preprocess $(DEMO)/dataset --tasks emergencybraking --n-jobs 2
-	$(BIN)/cogreward erp $(DEMO)/dataset --n-permutations 10000 --n-jobs 2
+	$(BIN)/cogreward erp $(DEMO)/dataset --n-permutations 10000 --n-jobs 2 $(DEMO_ERP_FLAGS)
 	$(BIN)/cogreward labels $(DEMO)/dataset
 	$(BIN)/cogreward export $(DEMO)/dataset --out $(DEMO)/frames --overwrite
-	$(BIN)/cogreward train-reward $(DEMO)/frames --out $(DEMO)/model --models light --shuffled-control --overwrite
+	$(BIN)/cogreward train-reward $(DEMO)/frames --out $(DEMO)/model --models $(DEMO_MODELS) --shuffled-control --overwrite
 	@echo
 	@echo "demo outputs:"
 	@echo "  dataset       $(DEMO)/dataset"
@@ -66,6 +72,9 @@ demo: $(STAMP)
 	@echo "  frames        $(DEMO)/frames (manifest.parquet, frames.npy)"
 	@echo "  reward model  $(DEMO)/model (summary.md: the CV table)"
 	@cat $(DEMO)/model/summary.md 2>/dev/null || true
+
+demo-full:
+	$(MAKE) demo DEMO=$(DEMO) DEMO_ERP_FLAGS= DEMO_MODELS=light,resnet18
 
 bench: $(STAMP)
 	for f in bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done

@@ -9,14 +9,15 @@ machine before optimisation (51 s, 2.7 GB peak, ICA 22 s) and the goal (<= 30 s,
 
 ``--unoptimised`` also runs, in the same process and on the same recording, the configuration
 that the optimisation replaced (ICA on every component the rank allows, no decimation), so that
-its ratio is measured in the same run. Imports of the heavy packages (mne-icalabel/torch,
-meegkit/pyriemann, pyprep) are done first and timed separately: a pipeline over many recordings
-pays them once.
+its ratio is measured in the same run. ``--previous-ica`` does the same for the ICA size used
+before the default became 99 % of the variance (7 components). Imports of the heavy packages
+(mne-icalabel/torch, meegkit/pyriemann, pyprep) are done first and timed separately: a
+pipeline over many recordings pays them once.
 
 Usage::
 
     python bench/bench_preprocess.py [--root DIR] [--duration-s 360] [--repeats 1]
-                                     [--unoptimised] [--linearity]
+                                     [--unoptimised] [--linearity] [--previous-ica]
 """
 
 from __future__ import annotations
@@ -108,6 +109,9 @@ def main() -> None:
     parser.add_argument(
         "--linearity", action="store_true", help="also run the first half, to check time ~ duration"
     )
+    parser.add_argument(
+        "--previous-ica", action="store_true", help="also run the previous ICA size (7)"
+    )
     args = parser.parse_args()
     mne.set_log_level("ERROR")
     logging.basicConfig(level=logging.WARNING)
@@ -150,6 +154,14 @@ def _benchmark(raw: mne.io.BaseRaw, label: str, import_s: float, args) -> None:
             f"\nlinearity: {duration / 2:.0f} s took {short['_total_s']:.1f} s, "
             f"{duration:.0f} s took {total:.1f} s: ratio {total / short['_total_s']:.2f} "
             "(2.00 = linear)"
+        )
+
+    if args.previous_ica:
+        old = _run(raw, {"ica": {"n_components": 7}})
+        _print("previous ICA size (n_components=7), same run", old)
+        print(
+            f"\n  defaults vs n_components=7, same run: total x{total / old['_total_s']:.2f}, "
+            f"ICA x{best['ica']['seconds'] / old['ica']['seconds']:.2f}"
         )
 
     if args.unoptimised:

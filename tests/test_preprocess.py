@@ -27,7 +27,11 @@ LOG_KEYS = {"bad_channels", "rejected_s", "ica", "line_noise_reduction_db", "sta
 
 
 def _fast_config() -> dict:
-    return load_config()
+    """The shipped defaults with a 7-component ICA. These tests are about the runner (outputs,
+    provenance, cache, resume, Dask, failures), not about ICA, and the default ICA size (99 %
+    of the variance, ~25 components here) would only make them slower; the ICA default is
+    tested in tests/test_stages.py."""
+    return load_config(overrides={"ica": {"n_components": 7}})
 
 
 @pytest.fixture(scope="module")

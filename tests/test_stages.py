@@ -249,12 +249,12 @@ def _overlaps_bad(mask: np.ndarray, onset: float, sfreq: float) -> bool:
 
 
 def test_p3_survives(processed):
-    """The P3 at Pz (mean 300-500 ms, baseline -200-0 ms) on the cleaned data is within 25 %
-    of the injected one: the least-squares slope of the cleaned single-trial window means on
-    the injected ones (the fraction of the P3 kept; about half the trials induce a 17 uV P3,
-    the others ~1 uV, so the slope is better determined than the ratio of the grand averages,
-    which carries the background's sampling noise, ~10 % SE: 0.73 +- 0.10 here). The ratio of
-    the averages is reported alongside.
+    """The P3 at Pz (mean 300-500 ms, baseline -200-0 ms) on the cleaned data keeps >= 80 %
+    of the injected one (and is not inflated by more than 25 %): the least-squares slope of
+    the cleaned single-trial window means on the injected ones (the fraction of the P3 kept;
+    about half the trials induce a 17 uV P3, the others ~1 uV, so the slope is better
+    determined than the ratio of the grand averages, which carries the background's sampling
+    noise, ~10 % SE). The ratio of the averages is reported alongside.
 
     Compared with the injected truth (trials.tsv: amplitude, latency, 150 ms FWHM Gaussians at
     Pz), passed through the same band-pass and resampling, rather than with the raw data's
@@ -282,7 +282,7 @@ def test_p3_survives(processed):
     print(f"P3 at Pz: kept (slope on the injected) {fit.slope:.3f} (+-{fit.stderr:.3f} SE); "
           f"cleaned/injected averages {ratio:.3f} (+-{standard_error:.3f} SE, {len(cleaned)} "
           f"trials), raw/injected {raw_ratio:.3f}")  # fmt: skip
-    assert abs(fit.slope - 1.0) <= 0.25, (
+    assert 0.80 <= fit.slope <= 1.25, (
         f"kept {fit.slope:.3f} (+-{fit.stderr:.3f} SE); cleaned/injected {ratio:.3f} "
         f"(+-{standard_error:.3f} SE, {len(cleaned)} trials); raw/injected {raw_ratio:.3f}"
     )
@@ -305,6 +305,27 @@ def test_findings_are_json_and_complete(processed):
             comp["residual_variance"] > ica["rv_threshold"]
         )
     assert "rejected_s" in findings["asr"] and "repaired_s" in findings["asr"]
+
+
+def test_ica_size_follows_the_variance_and_the_data(processed, short_raw):
+    """The default ICA size is the data's: the fewest components explaining 99 % of the
+    variance (measured 26-27 here: 30 background sources plus alpha, P3, N1 and ocular ones;
+    the rest is per-channel noise), at most the rank and at most sqrt(samples / 20), with
+    ``decim`` lowered where it would leave fewer than 20 samples per squared component. On
+    12 s of raw 1000 Hz data asked for 60 components the sample cap decides (there 99 % of
+    the variance needs only ~10: line noise dominates the raw data).
+    """
+    for rec in processed:
+        ica = rec["findings"]["ica"]
+        assert ica["n_components_requested"] == DEFAULTS["ica"]["n_components"] == 0.99
+        expected = min(ica["n_components_variance"], ica["rank"], ica["n_components_cap"])
+        assert ica["n_components"] == max(expected, 2), ica
+        assert 15 <= ica["n_components"] <= ica["rank"], ica
+        assert ica["n_samples"] >= 20 * ica["n_components"] ** 2, ica
+    short = short_raw.crop(0.0, 12.0)
+    _, found = fit_ica(short, n_components=60)
+    assert found["n_components"] == found["n_components_cap"] == int(np.sqrt(short.n_times / 20))
+    assert found["decim"] == 1 and found["n_samples"] >= 20 * found["n_components"] ** 2
 
 
 def test_defaults_are_toml_friendly():
@@ -400,6 +421,8 @@ OUT_OF_RANGE = [
     (lambda r: repair_bursts_asr(r, method="bayes"), r"asr\.method='bayes'"),
     (lambda r: fit_ica(r, n_components=1), r"ica\.n_components=1"),
     (lambda r: fit_ica(r, decim=0), r"ica\.decim=0"),
+    (lambda r: fit_ica(r, n_components=1.5), r"ica\.n_components=1\.5"),
+    (lambda r: fit_ica(r, samples_per_component2=0.5), r"ica\.samples_per_component2=0\.5"),
     (lambda r: fit_ica(r, method="amica"), r"ica\.method='amica'"),
     (lambda r: run_stages(r, {"filter": {"nope": 1}}), r"unknown setting \[filter\] nope"),
     (lambda r: run_stages(r, {"filtre": {}}), r"unknown section \[filtre\]"),
@@ -475,7 +498,8 @@ def test_p3_survives_paired():
     """The P3 the pipeline keeps, without background noise: one 240 s recording simulated
     twice from the same generator state, with and without the P3 (every other component is
     identical), both cleaned with the defaults; the grand-average difference at Pz
-    (300-500 ms) is within 25 % of the injected P3 passed through the same band-pass. (The
+    (300-500 ms) keeps >= 80 % of the injected P3 passed through the same band-pass (and at
+    most 125 %). (The
     dataset-level test above carries the background's sampling noise, about 10 % SE.)
     """
     from cogdata.simulate.eeg import draw_subject, simulate_eeg
@@ -505,7 +529,7 @@ def test_p3_survives_paired():
     window = (times >= P3_WINDOW_S[0]) & (times <= P3_WINDOW_S[1])
     ratio = kept[:, window].mean() / expected[:, window].mean()
     print(f"P3 kept at Pz (paired recording): {ratio:.3f} of the injected")
-    assert abs(ratio - 1.0) <= 0.25, f"P3 kept at Pz: {ratio:.3f} of the injected"
+    assert 0.80 <= ratio <= 1.25, f"P3 kept at Pz: {ratio:.3f} of the injected"
 
 
 # --------------------------------------------------------------------------- paired (slow)
@@ -548,4 +572,4 @@ def test_p3_survives_paired_dataset(tmp_path_factory):
         kept += list(after[:, window].mean(axis=1))
         injected += list(expected[:, window].mean(axis=1))
     ratio = np.mean(kept) / np.mean(injected)
-    assert abs(ratio - 1.0) <= 0.25, f"P3 kept at Pz: {ratio:.3f} of the injected"
+    assert 0.80 <= ratio <= 1.25, f"P3 kept at Pz: {ratio:.3f} of the injected"

@@ -37,13 +37,13 @@ RANGES: dict[tuple[str, str], tuple[float | None, float | None]] = {
     **{k: (0, 1) for k in _FRACTIONS},
     ("line_noise", "harmonics"): (1, 20),
     ("bad_channels", "ransac_samples"): (1, None),
-    ("ica", "n_components"): (2, None),
     ("ica", "decim"): (1, None),
     ("ica", "max_iter"): (1, None),
     ("ica", "brain_threshold"): (0, 1),
     ("ica", "rv_threshold"): (0, 1),
     ("ica", "torch_threads"): (1, None),
     ("ica", "eog_threshold"): (0, 1),
+    ("ica", "samples_per_component2"): (1, None),
 }
 #: Keys whose lower bound is excluded (strictly positive values).
 _EXCLUSIVE: set[tuple[str, str]] = set(_POSITIVE) | set(_FRACTIONS)
@@ -105,6 +105,18 @@ def _check_value(section: str, key: str, value: object, default: object, source:
         )
         if not ok:
             raise ConfigError(f"{where} must be {word!r} or a list of positive numbers (Hz)")
+        return
+    if (section, key) == ("ica", "n_components"):
+        ok = (
+            isinstance(value, int | float)
+            and not isinstance(value, bool)
+            and math.isfinite(value)
+            and ((0 < value < 1) or (float(value).is_integer() and value >= 2))
+        )
+        if not ok:
+            raise ConfigError(
+                f"{where} must be a fraction of variance in (0, 1) or a number of components >= 2"
+            )
         return
     if isinstance(default, bool):
         if not isinstance(value, bool):
