@@ -583,9 +583,10 @@ def draw_subject(rng: np.random.Generator, params: EEGParams | None = None) -> S
     -------
     subject : SubjectEEG
         Alpha peak frequency (Hz) and amplitude (uV), background level (uV) and exponent,
-        background sources (grid positions, orientations, weights, rhythms), P3 dipole position (m; below the Pz/CPz midpoint at
-        ``p3_depth_frac`` of the inner-skull radius, jittered) and orientation (radial,
-        jittered), N1 and alpha dipoles, blink amplitude (uV).
+        background sources (grid positions, orientations, weights, rhythms), P3 dipole
+        position (m; below the Pz/CPz midpoint at ``p3_depth_frac`` of the inner-skull radius,
+        jittered) and orientation (radial, jittered), N1 and alpha dipoles, blink amplitude
+        (uV).
     """
     params = DEFAULT_PARAMS if params is None else params
     _, sphere, ch_pos = _head_model()
