@@ -20,7 +20,7 @@ help:
 	@echo "make demo      create .venv, install, simulate, clean, ERP statistics + figures, labels,"
 	@echo "               frame export and reward-model CV on a small dataset (~10 min on 2 cores)"
 	@echo "make demo-full the demo plus the spatio-temporal cluster test and ResNet-18 beside the"
-	@echo "               light model on the same folds (about an hour on 2 cores)"
+	@echo "               light model on the same folds (not timed yet; ResNet-18 on CPU is slow)"
 	@echo "make realdata  fetch the real EEG test recordings into .realdata/ (make install does)"
 	@echo "make test      create .venv if needed, run the test suite (without slow tests)"
 	@echo "make test-all  the whole suite, slow tests included"
