@@ -121,8 +121,11 @@ def test_sigkill_mid_recording_then_resume(pp_root, tmp_path):
     recs = Dataset(copy).recordings()
     first = output_paths(copy, recs[0].key)["provenance"]
     second = output_paths(copy, recs[1].key)
+    config = tmp_path / "fast.toml"  # the subprocess runs the same config as the resume
+    config.write_text(f"[ica]\nn_components = {_fast_config()['ica']['n_components']}\n")
+    command = [sys.executable, "-m", "cogreward", "preprocess", str(copy), "-q", "--no-report"]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "cogreward", "preprocess", str(copy), "-q", "--no-report"],
+        [*command, "--config", str(config)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
