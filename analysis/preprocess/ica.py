@@ -130,11 +130,11 @@ def fit_ica(
     removal rule (brain probability < 0.5 or residual variance > 0.15) removes, and with them
     whatever part of the brain signal the short fit left mixed in. With 0.99 the decomposition
     adapts to the recording (more independent sources, more components) and the dimensions
-    left out pass through :func:`apply_ica` unchanged. Measured on simulated 6-min sessions
-    (30 dipolar background sources, artifacts; rank 60): 26 components, fit 2.4 s, against 60
-    components and 49 s (decim 3) or 121 s (decim 1) at full rank; P3 kept at Pz (paired
-    recordings with and without it) 0.96 at 0.99 and 0.98 at full rank, blinks at Fp1 down to
-    2 %.
+    left out pass through :func:`apply_ica` unchanged. Measured on one simulated 6-min session
+    (30 dipolar background sources, artifacts; rank 60; 2 shared cores, load ~3): 26
+    components, fit 2.4 s, against 60 components and 49 s (decim 3) or 121 s (decim 1) at full
+    rank. In a paired 180-s recording (with and without the P3) the P3 kept at Pz was 0.96 at
+    0.99 and 0.98 at full rank, blinks at Fp1 down to 2 %.
 
     The fit needs data: ICA estimates n**2 unmixing weights, and a common rule (EEGLAB's
     guideline after Onton & Makeig) asks for at least k n**2 samples with k of 20-30. The
