@@ -27,7 +27,11 @@ LOG_KEYS = {"bad_channels", "rejected_s", "ica", "line_noise_reduction_db", "sta
 
 
 def _fast_config() -> dict:
-    return load_config()
+    """The shipped defaults with a 7-component ICA. These tests are about the runner (outputs,
+    provenance, cache, resume, Dask, failures), not about ICA, and the default ICA size (99 %
+    of the variance, ~25 components here) would only make them slower; the ICA default is
+    tested in tests/test_stages.py."""
+    return load_config(overrides={"ica": {"n_components": 7}})
 
 
 @pytest.fixture(scope="module")
@@ -117,8 +121,11 @@ def test_sigkill_mid_recording_then_resume(pp_root, tmp_path):
     recs = Dataset(copy).recordings()
     first = output_paths(copy, recs[0].key)["provenance"]
     second = output_paths(copy, recs[1].key)
+    config = tmp_path / "fast.toml"  # the subprocess runs the same config as the resume
+    config.write_text(f"[ica]\nn_components = {_fast_config()['ica']['n_components']}\n")
+    command = [sys.executable, "-m", "cogreward", "preprocess", str(copy), "-q", "--no-report"]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "cogreward", "preprocess", str(copy), "-q", "--no-report"],
+        [*command, "--config", str(config)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
