@@ -266,6 +266,7 @@ def test_phil_trains_from_demos_and_updates_priorities(demos, braking_env):
 
     config = _tiny_config()
     config["td3"] = {**config["td3"], "learning_starts": 20, "buffer_size": 700}
+    config["phil"] = {"max_demo_fraction": 0.9}  # all 598 demonstrations in the 700 rows
     model = build_phil(braking_env, config, seed=0, demos=demos)
     assert isinstance(model, PHILTD3)
     buffer = model.replay_buffer
@@ -567,3 +568,22 @@ def test_phil_critic_loss_uses_the_importance_weights(demos, braking_env):
     g_c, g_d = critic_grads([1.0] * 8, batch.rewards), critic_grads([1.0] * 8, other)
     assert not th.allclose(g_c, g_d)
     assert (buffer.priorities.reshape(-1)[batch.indices] >= buffer.demo_eps).all()
+
+
+def test_phil_subsamples_demonstrations_beyond_its_share_of_the_buffer(demos, braking_env):
+    """More demonstrations than ``phil.max_demo_fraction`` of the buffer: a seeded subset is
+    kept (half the rows by default), so the agent's own transitions still fit."""
+    from rl_demo.algos.phil import build_phil
+
+    config = _tiny_config()
+    size = len(demos)  # 598 demonstrations, a buffer of as many rows: 299 kept
+    config["td3"] = {**config["td3"], "buffer_size": size}
+    model = build_phil(braking_env, config, seed=0, demos=demos)
+    kept = model.replay_buffer.n_demos
+    assert kept == size // 2
+    again = build_phil(braking_env, config, seed=0, demos=demos)
+    np.testing.assert_array_equal(
+        again.replay_buffer.actions[:kept], model.replay_buffer.actions[:kept]
+    )
+    with pytest.raises(ValueError, match="max_demo_fraction"):
+        build_phil(braking_env, {**config, "phil": {"max_demo_fraction": 1.0}}, 0, demos=demos)

@@ -20,6 +20,7 @@ Config (``config["phil"]``): ``alpha`` (0.6), ``beta`` (0.4, annealed to ``beta_
 
 from __future__ import annotations
 
+import logging
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -32,12 +33,17 @@ from torch.nn import functional as F
 from ..demos import Demonstrations
 from ._build import check_demos_fit, demos_from_context, make_td3
 
+logger = logging.getLogger("rl_demo.phil")
+
 PHIL_DEFAULTS = {
     "alpha": 0.6,
     "beta": 0.4,
     "beta_final": 1.0,
     "priority_eps": 1e-3,
     "demo_eps": 1.0,
+    # At most this share of the buffer's rows holds demonstrations; more are subsampled
+    # (seeded, uniformly over transitions) so that the agent's own experience has room.
+    "max_demo_fraction": 0.5,
 }
 
 
@@ -295,6 +301,9 @@ def build_phil(env, config: dict, seed: int, **context):
     demos = demos_from_context(config, context, env)
     options = {**PHIL_DEFAULTS, **dict(config.get("phil", {}))}
     beta_final = options.pop("beta_final")
+    max_fraction = float(options.pop("max_demo_fraction"))
+    if not 0.0 < max_fraction < 1.0:
+        raise ValueError(f"phil.max_demo_fraction must be in (0, 1), got {max_fraction}")
     cls = phil_class(context.get("td3_class") or TD3)
     model = make_td3(
         env, config, seed, cls,
@@ -302,5 +311,13 @@ def build_phil(env, config: dict, seed: int, **context):
     )  # fmt: skip
     model.beta_start, model.beta_final = options["beta"], float(beta_final)
     check_demos_fit(model, demos)
+    room = int(max_fraction * model.replay_buffer.buffer_size)
+    if len(demos) > room:
+        keep = np.sort(np.random.default_rng(seed).choice(len(demos), room, replace=False))
+        logger.warning(
+            "PHIL: %d demonstrations, %d kept (phil.max_demo_fraction %.2f of a %d-row buffer)",
+            len(demos), room, max_fraction, model.replay_buffer.buffer_size,
+        )  # fmt: skip
+        demos = demos.subset(keep)
     model.replay_buffer.add_demonstrations(demos)
     return model
