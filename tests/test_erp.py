@@ -137,9 +137,9 @@ def test_labels_are_balanced_and_agree_with_the_truth(labelled):
     threshold reported; the ERP measure correlates with the simulator's true P3 amplitude, and
     the labels agree with the true class on >= 75 % of the trials (the issue's target).
 
-    Measured on this fixture (seed 11, 115 active trials): 80.9 % agreement, r = 0.65 with
-    the true amplitude, single-trial d' = 1.63 (5.9 uV between the true classes against a noise
-    SD of 3.6 uV); on the demo (seed 0, 373 trials) 76.1 %. See docs/labels.md.
+    Measured on this fixture with the 30-source background (seed 11, 112 active trials): 78.6 %
+    agreement, r = 0.53 with the true amplitude, single-trial d' = 1.10 (noise SD 4.0 uV); on
+    the demo (seed 0, 363 trials) 81.8 %. See docs/labels.md.
     """
     summary = pd.read_json(out_dir(labelled) / "labels.json", typ="series")
     bal = summary["class_balance"]
