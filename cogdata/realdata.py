@@ -242,21 +242,27 @@ def fetch(rec: RealRecording, base: Path | None = None, *, timeout_s: float = 60
                 f"{rec.sdist}: SHA-256 does not match the pinned one; the registry serves "
                 "another file than the one tested: do not use it"
             )
-        staging = tmp / rec.name
-        staging.mkdir()
         with tarfile.open(archive, "r:gz") as tar:
-            for member, (name, sha) in rec.members.items():
-                src = tar.extractfile(member)
-                if src is None:
-                    raise ValueError(f"{rec.sdist} has no file {member}")
-                with open(staging / name, "wb") as dst:
-                    shutil.copyfileobj(src, dst)
-                if _sha256(staging / name) != sha:
-                    raise ValueError(f"{member} in {rec.sdist}: SHA-256 does not match")
-        final = base / rec.name
-        if final.exists():
-            shutil.rmtree(final)
-        staging.rename(final)
+            return _install_members(rec, tar, tmp, base)
+
+
+def _install_members(rec, tar: tarfile.TarFile, tmp: Path, base: Path) -> Path:
+    """Copy ``rec.members`` out of ``tar`` into ``tmp``, check each SHA-256, then move the
+    folder to ``base / rec.name`` in one rename (a previous copy is replaced)."""
+    staging = tmp / rec.name
+    staging.mkdir()
+    for member, (name, sha) in rec.members.items():
+        src = tar.extractfile(member)
+        if src is None:
+            raise ValueError(f"{rec.sdist} has no file {member}")
+        with open(staging / name, "wb") as dst:
+            shutil.copyfileobj(src, dst)
+        if _sha256(staging / name) != sha:
+            raise ValueError(f"{member} in {rec.sdist}: SHA-256 does not match")
+    final = base / rec.name
+    if final.exists():
+        shutil.rmtree(final)
+    staging.rename(final)
     found = fetched_path(rec, base)
     assert found is not None
     return found
@@ -309,24 +315,8 @@ def _fetch_deb(rec: RealRecording, base: Path, tmp: Path, *, timeout_s: float) -
             f"{rec.sdist}: SHA-256 does not match the pinned one; the mirror serves another "
             "file than the one tested: do not use it"
         )
-    staging = tmp / rec.name
-    staging.mkdir()
     with _deb_data_tar(archive) as tar:
-        for member, (name, sha) in rec.members.items():
-            src = tar.extractfile(member)
-            if src is None:
-                raise ValueError(f"{rec.sdist} has no file {member}")
-            with open(staging / name, "wb") as dst:
-                shutil.copyfileobj(src, dst)
-            if _sha256(staging / name) != sha:
-                raise ValueError(f"{member} in {rec.sdist}: SHA-256 does not match")
-    final = base / rec.name
-    if final.exists():
-        shutil.rmtree(final)
-    staging.rename(final)
-    found = fetched_path(rec, base)
-    assert found is not None
-    return found
+        return _install_members(rec, tar, tmp, base)
 
 
 def read_graz_bci_mi(folder: Path):
