@@ -32,6 +32,7 @@ from torch.nn import functional as F
 
 from ..demos import Demonstrations
 from ._build import check_demos_fit, demos_from_context, make_td3
+from .td3 import td3_target
 
 logger = logging.getLogger("rl_demo.phil")
 
@@ -236,14 +237,7 @@ class _PrioritizedTrain:
         for _ in range(gradient_steps):
             self._n_updates += 1
             data = buffer.sample(batch_size, env=self._vec_normalize_env)
-            discounts = data.discounts if data.discounts is not None else self.gamma
-            with th.no_grad():
-                noise = data.actions.clone().data.normal_(0, self.target_policy_noise)
-                noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
-                next_actions = (self.actor_target(data.next_observations) + noise).clamp(-1, 1)
-                next_q = th.cat(self.critic_target(data.next_observations, next_actions), dim=1)
-                next_q, _ = th.min(next_q, dim=1, keepdim=True)
-                target_q = data.rewards + (1 - data.dones) * discounts * next_q
+            target_q = td3_target(self, data)
             current_q = self.critic(data.observations, data.actions)
             critic_loss = sum(
                 (data.weights * F.mse_loss(q, target_q, reduction="none")).mean() for q in current_q

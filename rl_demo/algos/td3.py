@@ -28,6 +28,19 @@ from stable_baselines3.common.utils import polyak_update
 from ..policy import TTCActor, TTCTD3Policy
 
 
+def td3_target(model: TD3, batch) -> th.Tensor:
+    """TD3's critic target for a sampled batch: the reward plus the discounted minimum of the
+    target critics at the target actor's smoothed next action (no gradient)."""
+    discounts = batch.discounts if batch.discounts is not None else model.gamma
+    with th.no_grad():
+        noise = batch.actions.clone().data.normal_(0, model.target_policy_noise)
+        noise = noise.clamp(-model.target_noise_clip, model.target_noise_clip)
+        next_actions = (model.actor_target(batch.next_observations) + noise).clamp(-1, 1)
+        next_q = th.cat(model.critic_target(batch.next_observations, next_actions), dim=1)
+        next_q, _ = th.min(next_q, dim=1, keepdim=True)
+        return batch.rewards + (1 - batch.dones) * discounts * next_q
+
+
 class InfoReplayBufferSamples(NamedTuple):
     """SB3's ``ReplayBufferSamples`` plus the TTC (s) and the cost of ``next_observations``."""
 
@@ -109,14 +122,7 @@ class CogTD3(TD3):
 
     # -- losses, one function each (the Lagrangian subclass extends actor_loss) -----------
     def critic_loss(self, batch) -> th.Tensor:
-        discounts = batch.discounts if batch.discounts is not None else self.gamma
-        with th.no_grad():
-            noise = batch.actions.clone().data.normal_(0, self.target_policy_noise)
-            noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
-            next_actions = (self.actor_target(batch.next_observations) + noise).clamp(-1, 1)
-            next_q = th.cat(self.critic_target(batch.next_observations, next_actions), dim=1)
-            next_q, _ = th.min(next_q, dim=1, keepdim=True)
-            target_q = batch.rewards + (1 - batch.dones) * discounts * next_q
+        target_q = td3_target(self, batch)
         current_q = self.critic(batch.observations, batch.actions)
         return sum(F.mse_loss(q, target_q) for q in current_q)
 
