@@ -272,7 +272,56 @@ class SemanticFramesObservation(ObservationType):
         self.frames.clear()
 
 
-class EmergencyBrakingEnv(AbstractEnv):
+class FramesEnv(AbstractEnv):
+    """What the driving scenarios share: a config dataclass (``config_class``; a dict or keyword
+    arguments set its fields), the frame-stack observation of :class:`SemanticFramesObservation`,
+    the longitudinal action, one-sample ``r_cog`` and a reward that is the sum of the weighted
+    terms in ``info["rewards"]``. Subclasses set ``self.cfg`` (via :meth:`_resolve_config`) and
+    ``self.params`` and then call ``super().__init__(r_cog, render_mode)``."""
+
+    metadata = {"render_modes": []}
+    config_class: type
+
+    def _resolve_config(self, config, kwargs: dict):
+        if isinstance(config, dict) or config is None:
+            return self.config_class(**{**(config or {}), **kwargs})
+        return dataclasses.replace(config, **kwargs) if kwargs else config
+
+    def __init__(self, r_cog=None, render_mode: str | None = None) -> None:
+        self.r_cog = r_cog
+        self.renderer = SemanticRenderer()
+        self.world = None
+        self.time_s = 0.0
+        super().__init__(
+            {
+                "simulation_frequency": self.cfg.simulation_frequency,
+                "policy_frequency": int(FRAME_RATE),
+            },
+            render_mode=render_mode,
+        )
+
+    def define_spaces(self) -> None:
+        self.observation_type = SemanticFramesObservation(self, self.cfg.frame_stack)
+        self.action_type = LongitudinalAction(self)
+        self.observation_space = self.observation_type.space()
+        self.action_space = self.action_type.space()
+
+    def step(self, action):
+        obs, _, terminated, truncated, info = super().step(action)
+        return obs, float(sum(info["rewards"].values())), terminated, truncated, info
+
+    def _cog_reward(self) -> float:
+        """``r_cog`` of the current frame stack (0 without a reward model)."""
+        if self.r_cog is None:
+            return 0.0
+        obs = np.stack(self.observation_type.frames)
+        return float(np.asarray(self.r_cog(obs[None])).reshape(-1)[0])
+
+    def render(self):
+        return None
+
+
+class EmergencyBrakingEnv(FramesEnv):
     """Follow a lead that brakes hard at random 4-7 s intervals; avoid hitting it.
 
     Parameters
@@ -289,7 +338,7 @@ class EmergencyBrakingEnv(AbstractEnv):
     ``rewards`` (weighted: they sum to the reward).
     """
 
-    metadata = {"render_modes": []}
+    config_class = BrakingConfig
 
     def __init__(
         self,
@@ -298,29 +347,10 @@ class EmergencyBrakingEnv(AbstractEnv):
         render_mode: str | None = None,
         **kwargs,
     ) -> None:
-        if isinstance(config, dict) or config is None:
-            config = BrakingConfig(**{**(config or {}), **kwargs})
-        elif kwargs:
-            config = dataclasses.replace(config, **kwargs)
-        self.cfg: BrakingConfig = config
-        self.params = config.drive_params()
-        self.r_cog = r_cog
-        self.renderer = SemanticRenderer()
-        self.world: EmergencyBrakingWorld | None = None
-        self.time_s = 0.0
-        super().__init__(
-            {
-                "simulation_frequency": config.simulation_frequency,
-                "policy_frequency": int(FRAME_RATE),
-            },
-            render_mode=render_mode,
-        )
-
-    def define_spaces(self) -> None:
-        self.observation_type = SemanticFramesObservation(self, self.cfg.frame_stack)
-        self.action_type = LongitudinalAction(self)
-        self.observation_space = self.observation_type.space()
-        self.action_space = self.action_type.space()
+        self.cfg: BrakingConfig = self._resolve_config(config, kwargs)
+        self.params = self.cfg.drive_params()
+        super().__init__(r_cog, render_mode)
+        self.world: EmergencyBrakingWorld | None
 
     # scene ----------------------------------------------------------------------------------
 
@@ -423,18 +453,11 @@ class EmergencyBrakingEnv(AbstractEnv):
         """Fraction of the route driven, in [0, 1]."""
         return float(np.clip((self.vehicle.s_m - self.ego_s0) / self.cfg.route_length_m, 0, 1))
 
-    def step(self, action):
-        obs, _, terminated, truncated, info = super().step(action)
-        return obs, float(sum(info["rewards"].values())), terminated, truncated, info
-
     def _rewards(self, action) -> dict[str, float]:
         return weighted_terms(self._terms, self.cfg.reward)
 
     def _reward(self, action) -> float:
-        r_cog = 0.0
-        if self.r_cog is not None:
-            obs = np.stack(self.observation_type.frames)
-            r_cog = float(np.asarray(self.r_cog(obs[None])).reshape(-1)[0])
+        r_cog = self._cog_reward()
         self._terms = reward_terms(
             self.vehicle.crashed, self.vehicle.speed, self.gap_m, r_cog, self.cfg.reward
         )
@@ -460,6 +483,3 @@ class EmergencyBrakingEnv(AbstractEnv):
             "reward_terms": dict(self._terms),
             "rewards": weighted_terms(self._terms, self.cfg.reward),
         }
-
-    def render(self):
-        return None

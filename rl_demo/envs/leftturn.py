@@ -21,7 +21,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.road.lane import LineType
 from highway_env.road.road import Road as HwRoad
 from highway_env.road.road import RoadNetwork
@@ -32,16 +31,14 @@ from cogdata.scene import (
     IntersectionParams,
     LeftTurnIntersection,
     SceneState,
-    SemanticRenderer,
     VehicleState,
 )
 
 from ..reward import RewardConfig, box_ttc_s, reward_terms, weighted_terms
 from .braking import (
     EgoVehicle,
+    FramesEnv,
     LaneFollowingVehicle,
-    LongitudinalAction,
-    SemanticFramesObservation,
     _LaneChain,
 )
 
@@ -133,7 +130,7 @@ class StreamVehicle(LaneFollowingVehicle):
         return accel
 
 
-class LeftTurnEnv(AbstractEnv):
+class LeftTurnEnv(FramesEnv):
     """Turn left across oncoming traffic that never yields; reach the exit in time.
 
     Parameters
@@ -154,8 +151,8 @@ class LeftTurnEnv(AbstractEnv):
     ``reward_terms`` (unweighted) and ``rewards`` (weighted: they sum to the reward).
     """
 
-    metadata = {"render_modes": []}
     TERMS = ("cog", "collide", "idle", "gap", "exit", "timeout")
+    config_class = LeftTurnConfig
 
     def __init__(
         self,
@@ -164,29 +161,10 @@ class LeftTurnEnv(AbstractEnv):
         render_mode: str | None = None,
         **kwargs,
     ) -> None:
-        if isinstance(config, dict) or config is None:
-            config = LeftTurnConfig(**{**(config or {}), **kwargs})
-        elif kwargs:
-            config = dataclasses.replace(config, **kwargs)
-        self.cfg: LeftTurnConfig = config
-        self.params, self.inter = config.specs()
-        self.r_cog = r_cog
-        self.renderer = SemanticRenderer()
-        self.world: LeftTurnIntersection | None = None
-        self.time_s = 0.0
-        super().__init__(
-            {
-                "simulation_frequency": config.simulation_frequency,
-                "policy_frequency": int(FRAME_RATE),
-            },
-            render_mode=render_mode,
-        )
-
-    def define_spaces(self) -> None:
-        self.observation_type = SemanticFramesObservation(self, self.cfg.frame_stack)
-        self.action_type = LongitudinalAction(self)
-        self.observation_space = self.observation_type.space()
-        self.action_space = self.action_type.space()
+        self.cfg: LeftTurnConfig = self._resolve_config(config, kwargs)
+        self.params, self.inter = self.cfg.specs()
+        super().__init__(r_cog, render_mode)
+        self.world: LeftTurnIntersection | None
 
     # scene ----------------------------------------------------------------------------------
 
@@ -291,10 +269,6 @@ class LeftTurnEnv(AbstractEnv):
             p.vehicle_length_m, p.vehicle_width_m, horizon,
         )  # fmt: skip
 
-    def step(self, action):
-        obs, _, terminated, truncated, info = super().step(action)
-        return obs, float(sum(info["rewards"].values())), terminated, truncated, info
-
     def _weighted(self) -> dict[str, float]:
         out = weighted_terms(self._terms, self.cfg.reward)
         out["exit"], out["timeout"] = self._terms["exit"], self._terms["timeout"]
@@ -304,10 +278,7 @@ class LeftTurnEnv(AbstractEnv):
         return self._weighted()
 
     def _reward(self, action) -> float:
-        r_cog = 0.0
-        if self.r_cog is not None:
-            obs = np.stack(self.observation_type.frames)
-            r_cog = float(np.asarray(self.r_cog(obs[None])).reshape(-1)[0])
+        r_cog = self._cog_reward()
         crashed = bool(self.vehicle.crashed)
         self.success = not crashed and self.vehicle.s_m >= self.world.exit_s
         self.timed_out = (
@@ -345,6 +316,3 @@ class LeftTurnEnv(AbstractEnv):
             "reward_terms": dict(self._terms),
             "rewards": self._weighted(),
         }
-
-    def render(self):
-        return None
