@@ -9,7 +9,8 @@
    gradient step on one core, for the same map);
 2. ONE self-attention layer (``torch.nn.MultiheadAttention``) over the 15 cells of that map,
    with a learned position embedding, and a residual connection;
-3. the attended map, flattened, through a linear layer: these features feed BOTH heads.
+3. the attended map, flattened, through a linear layer, a layer norm and tanh: these features
+   feed BOTH heads.
    (The study's authors' public code computes the attention and then feeds the heads the
    un-attended features; here the attention output is the heads' only input.)
 
@@ -78,7 +79,13 @@ class AttentionCNN(BaseFeaturesExtractor):
         nn.init.normal_(self.position, std=0.02)
         self.attention = nn.MultiheadAttention(c_in, n_heads, batch_first=True)
         self.norm = nn.LayerNorm(c_in)
-        self.linear = nn.Sequential(nn.Linear(n_cells * c_in, features_dim), nn.ReLU())
+        # Linear -> LayerNorm -> tanh (DrQ-v2's trunk), not Linear -> ReLU: the frames differ
+        # between states in a few pixels, and with ReLU features TD3's critic and actor lost
+        # what state they were in within ~1,000 updates (docs/rl-benchmark.md, "Making the
+        # image policy learn braking").
+        self.linear = nn.Sequential(
+            nn.Linear(n_cells * c_in, features_dim), nn.LayerNorm(features_dim), nn.Tanh()
+        )
         #: Attention weights of the last forward pass with ``record_attention`` set,
         #: ``(N, cells, cells)`` (mean over heads).
         self.last_attention: torch.Tensor | None = None

@@ -89,22 +89,27 @@ PRESETS: dict[str, Preset] = {
             "bc": {"epochs": 5},
         },  # fmt: skip
     ),
-    # laptop: 14,000 steps so that the 36 runs fit ~3 h on two free cores with --n-jobs 2
-    # (estimate: docs/rl-benchmark.md, "The laptop budget"). Measured: vanilla TD3 with these
-    # settings had not yet lowered its collision rate on braking after 12,000 steps (seed 0).
+    # laptop: 7,000 steps with the settings under which vanilla TD3 learned braking from
+    # pixels in the pilots (docs/rl-benchmark.md, "Making the image policy learn braking"):
+    # one gradient step per env step, learning rate 1e-3, exploration noise 0.2, 120-m
+    # training routes, the pre-tanh penalty; batch 64 to fit ~3 h on two cores.
     "laptop": Preset(
         name="laptop",
-        total_timesteps=14_000,
+        total_timesteps=7_000,
         seeds=(0, 1, 2),
         eval_episodes=20,
         td3={
             **_TD3,
+            "learning_rate": 1e-3,
+            "action_noise_sigma": 0.2,
             "buffer_size": 20_000,
-            "learning_starts": 1_000,
+            "learning_starts": 500,
             "batch_size": 64,
-            "train_freq": 2,
+            "train_freq": 1,
             "gradient_steps": 1,
+            "pre_tanh_weight": 0.1,
         },  # fmt: skip
+        route_length_m=120.0,
     ),
     "paper": Preset(
         name="paper",

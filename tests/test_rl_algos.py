@@ -136,6 +136,71 @@ def test_ttc_head_learns_the_ttc(filled):
     assert after < 0.25 * max(before, variance)
 
 
+def test_pre_tanh_penalty_is_the_mean_square_of_the_action_head_input(filled):
+    """``pre_tanh_weight * mean(u^2)`` with ``pi(s) = tanh(u)``, and its gradient pulls u to 0."""
+    model = filled["CogTD3"]
+    batch = _batch(model)
+    actions, pre = model.policy_actions(batch.observations)
+    with torch.no_grad():
+        assert torch.allclose(actions, model.actor(batch.observations), atol=1e-6)
+        assert torch.allclose(actions, torch.tanh(pre), atol=1e-6)
+    torch.manual_seed(0)
+    plain, parts = model.actor_loss(batch)
+    assert "pre_tanh_l2" not in parts  # off by default: TD3's loss
+    model.pre_tanh_weight = 0.5
+    try:
+        torch.manual_seed(0)
+        loss, parts = model.actor_loss(batch)
+        expected = float(pre.detach().pow(2).mean())
+        assert parts["pre_tanh_l2"] == pytest.approx(expected, rel=1e-5)
+        assert loss.item() == pytest.approx(plain.item() + 0.5 * expected, rel=1e-5)
+        # The penalty's gradient on the action layer's bias is 0.5 * 2 * mean(u): it moves u to 0.
+        bias = model.actor.mu[-2].bias
+        model.actor.optimizer.zero_grad()
+        (model.pre_tanh_weight * model.policy_actions(batch.observations)[1].pow(2).mean()).backward()
+        assert bias.grad.item() == pytest.approx(float(pre.detach().mean()), rel=1e-4)
+    finally:
+        model.pre_tanh_weight = 0.0
+        model.actor.optimizer.zero_grad()
+    with pytest.raises(ValueError, match="pre_tanh_weight"):
+        CogTD3(env=_venv(), pre_tanh_weight=-1.0, **SMALL)
+
+
+def test_random_shift_moves_each_image_within_the_padding():
+    from rl_demo.algos.td3 import random_shift
+
+    rng = np.random.default_rng(0)
+    images = torch.as_tensor(rng.integers(0, 256, (64, 3, 45, 80), dtype=np.uint8))
+    torch.manual_seed(1)
+    shifted = random_shift(images, 4)
+    assert shifted.shape == images.shape and shifted.dtype == torch.float32
+    assert torch.equal(random_shift(images, 0), images.float())  # no padding: unchanged
+    padded = torch.nn.functional.pad(images.float(), (4, 4, 4, 4), mode="replicate")
+    offsets = set()
+    for k in range(len(images)):  # every output is a crop of its own padded image
+        found = [(dy, dx) for dy in range(9) for dx in range(9)
+                 if torch.equal(padded[k, :, dy:dy + 45, dx:dx + 80], shifted[k])]  # fmt: skip
+        assert len(found) == 1
+        offsets.add(found[0])
+    assert len(offsets) > 20  # offsets drawn per image, not one for the batch
+
+
+def test_augmented_training_step_sees_shifted_observations(filled):
+    model = filled["CogTD3"]
+    batch = _batch(model)
+    assert model.augment(batch) is batch  # off by default
+    model.augment_shift_px = 4
+    try:
+        torch.manual_seed(0)
+        out = model.augment(batch)
+        assert out.observations.shape == batch.observations.shape
+        assert not torch.equal(out.observations, batch.observations.float())
+        assert torch.equal(out.actions, batch.actions) and torch.equal(out.ttc, batch.ttc)
+        model.train(gradient_steps=2, batch_size=8)
+    finally:
+        model.augment_shift_px = 0
+
+
 def test_train_step_runs_and_logs(filled):
     model = filled["CogTD3"]
     model.train(gradient_steps=2, batch_size=8)

@@ -41,6 +41,20 @@ def td3_target(model: TD3, batch) -> th.Tensor:
         return batch.rewards + (1 - batch.dones) * discounts * next_q
 
 
+def random_shift(images: th.Tensor, pad: int) -> th.Tensor:
+    """DrQ's augmentation (Kostrikov et al. 2020, Yarats et al. 2021): each image of a batch
+    ``(N, C, H, W)`` padded by ``pad`` pixels (edge values repeated) and cropped back to
+    ``H x W`` at its own random offset; float, same scale. Uses torch's global generator."""
+    n, _, h, w = images.shape
+    padded = F.pad(images.float(), (pad, pad, pad, pad), mode="replicate")
+    dy = th.randint(0, 2 * pad + 1, (n, 1, 1), device=images.device)
+    dx = th.randint(0, 2 * pad + 1, (n, 1, 1), device=images.device)
+    rows = dy + th.arange(h, device=images.device).view(1, h, 1)
+    cols = dx + th.arange(w, device=images.device).view(1, 1, w)
+    picked = padded[th.arange(n, device=images.device).view(n, 1, 1), :, rows, cols]
+    return picked.permute(0, 3, 1, 2)  # advanced indices first: (N, H, W, C) -> (N, C, H, W)
+
+
 class InfoReplayBufferSamples(NamedTuple):
     """SB3's ``ReplayBufferSamples`` plus the TTC (s) and the cost of ``next_observations``."""
 
@@ -109,12 +123,34 @@ class CogTD3(TD3):
         Its ``info`` must hold ``"ttc"`` (the benchmark's environments do).
     ttc_weight : float
         Weight of the TTC loss in the actor's loss (the study: 0.1).
+    pre_tanh_weight : float
+        Weight of ``mean(u^2)``, ``u`` the action head's input to its tanh, in the actor's loss
+        (0: TD3's loss). It keeps the tanh out of saturation, where its gradient vanishes and
+        the actor cannot leave a constant action; see ``docs/rl-benchmark.md``.
+    augment_shift_px : int
+        Random-shift augmentation of the sampled observations and next observations by up to
+        this many pixels (:func:`random_shift`, DrQ); 0: none.
     **kwargs
         SB3 ``TD3`` arguments; ``replay_buffer_class`` defaults to :class:`InfoReplayBuffer`.
     """
 
-    def __init__(self, policy=TTCTD3Policy, env=None, *, ttc_weight: float = 0.1, **kwargs) -> None:
+    def __init__(
+        self,
+        policy=TTCTD3Policy,
+        env=None,
+        *,
+        ttc_weight: float = 0.1,
+        pre_tanh_weight: float = 0.0,
+        augment_shift_px: int = 0,
+        **kwargs,
+    ) -> None:
+        self.augment_shift_px = int(augment_shift_px)
+        if self.augment_shift_px < 0:
+            raise ValueError(f"augment_shift_px must be >= 0, got {augment_shift_px}")
         self.ttc_weight = float(ttc_weight)
+        self.pre_tanh_weight = float(pre_tanh_weight)
+        if self.pre_tanh_weight < 0:
+            raise ValueError(f"pre_tanh_weight must be >= 0, got {pre_tanh_weight}")
         kwargs.setdefault("replay_buffer_class", InfoReplayBuffer)
         super().__init__(policy, env, **kwargs)
 
@@ -135,12 +171,26 @@ class CogTD3(TD3):
         """MSE between the TTC head on ``next_observations`` and their ``info["ttc"]`` (s^2)."""
         return F.mse_loss(self.actor.predict_ttc(batch.next_observations), batch.ttc)
 
+    def policy_actions(self, observations: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """``pi(s)`` and the action head's input to its final tanh, ``u`` (``pi = tanh(u)``)."""
+        mu = self.actor.mu
+        if not isinstance(mu[-1], th.nn.Tanh):
+            raise TypeError("the actor's action head does not end in tanh")
+        features = self.actor.extract_features(observations, self.actor.features_extractor)
+        pre_tanh = mu[:-1](features)
+        return mu[-1](pre_tanh), pre_tanh
+
     def actor_loss(self, batch) -> tuple[th.Tensor, dict[str, float]]:
-        """TD3's ``-Q1(s, pi(s))`` plus the weighted TTC loss; returns the loss and its parts."""
-        actions = self.actor(batch.observations)
+        """TD3's ``-Q1(s, pi(s))`` plus the weighted TTC loss and pre-tanh penalty; returns the
+        loss and its parts."""
+        actions, pre_tanh = self.policy_actions(batch.observations)
         q_loss = -self.critic.q1_forward(batch.observations, actions).mean()
         parts = {"q_loss": float(q_loss.item())}
         loss = q_loss
+        if self.pre_tanh_weight:
+            penalty = pre_tanh.pow(2).mean()
+            parts["pre_tanh_l2"] = float(penalty.item())
+            loss = loss + self.pre_tanh_weight * penalty
         if self.has_ttc_head and self.ttc_weight:
             ttc = self.ttc_loss(batch)
             parts["ttc_loss"] = float(ttc.item())
@@ -158,6 +208,15 @@ class CogTD3(TD3):
         polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
         polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
 
+    def augment(self, batch):
+        """The batch with :func:`random_shift` applied to its image observations (when
+        ``augment_shift_px``; every loss of the step sees the same shifted images)."""
+        if not self.augment_shift_px or batch.observations.dim() != 4:
+            return batch
+        pad = self.augment_shift_px
+        return batch._replace(observations=random_shift(batch.observations, pad),
+                              next_observations=random_shift(batch.next_observations, pad))  # fmt: skip
+
     def _after_critic_step(self, batch) -> dict[str, float]:
         """Hook for subclasses (extra critics, multipliers); returns values to log."""
         return {}
@@ -173,7 +232,7 @@ class CogTD3(TD3):
 
         for _ in range(gradient_steps):
             self._n_updates += 1
-            batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            batch = self.augment(self.replay_buffer.sample(batch_size, env=self._vec_normalize_env))
 
             critic_loss = self.critic_loss(batch)
             self.critic.optimizer.zero_grad()
