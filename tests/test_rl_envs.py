@@ -139,6 +139,27 @@ def test_info_ttc_and_reward_terms_follow_the_formulas():
             break
 
 
+def test_low_dimensional_view_gives_the_true_quantities():
+    """``LowDimBraking``: [gap/50, v/10, v_lead/10, ttc/5] from the scene, or a subset."""
+    from rl_demo.lowdim import LowDimBraking
+    from rl_demo.reward import ttc_target_s
+
+    full = LowDimBraking(gym.make(ENV_ID))
+    part = LowDimBraking(gym.make(ENV_ID), fields=("gap", "ttc"))
+    assert full.observation_space.shape == (4,) and part.observation_space.shape == (2,)
+    obs, _ = full.reset(seed=3)
+    obs_part, _ = part.reset(seed=3)
+    for _ in range(20):
+        obs, _, _, _, info = full.step(np.array([0.8], dtype=np.float32))
+        obs_part, _, _, _, _ = part.step(np.array([0.8], dtype=np.float32))
+    ttc = float(ttc_target_s(info["gap_m"], info["speed"], info["lead_speed"]))
+    expected = [info["gap_m"] / 50, info["speed"] / 10, info["lead_speed"] / 10, ttc / 5]
+    assert obs == pytest.approx(expected, rel=1e-5)
+    assert obs_part == pytest.approx([expected[0], expected[3]], rel=1e-5)
+    with pytest.raises(ValueError, match="subset"):
+        LowDimBraking(gym.make(ENV_ID), fields=("gap", "accel"))
+
+
 def test_r_cog_is_called_with_a_batch_and_weighted_by_beta():
     seen = []
 
