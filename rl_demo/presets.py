@@ -55,13 +55,16 @@ class Preset:
 
 
 #: TD3 settings shared by the presets (SB3 defaults where not named; the study's values for
-#: the rest: gamma 0.99, tau 0.005, policy delay 2, Gaussian exploration noise 0.1).
+#: the rest: gamma 0.99, tau 0.005, policy delay 2, Gaussian exploration noise 0.1), and the
+#: pre-tanh penalty of ``CogTD3`` (without it the image actor's tanh saturated at full throttle
+#: within ~500 updates and never left it: docs/rl-benchmark.md).
 _TD3 = {
     "learning_rate": 3e-4,
     "gamma": 0.99,
     "tau": 0.005,
     "policy_delay": 2,
     "action_noise_sigma": 0.1,
+    "pre_tanh_weight": 0.1,
 }
 
 PRESETS: dict[str, Preset] = {
@@ -107,7 +110,6 @@ PRESETS: dict[str, Preset] = {
             "batch_size": 64,
             "train_freq": 1,
             "gradient_steps": 1,
-            "pre_tanh_weight": 0.1,
         },  # fmt: skip
         route_length_m=120.0,
     ),
