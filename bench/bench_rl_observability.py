@@ -69,9 +69,11 @@ def main() -> None:
     torch.set_num_threads(1)
     t0 = time.perf_counter()
     frames, y, ids, env = collect(args.episodes, args.seed)
-    print(f"{len(frames)} frames from {args.episodes} episodes in {time.perf_counter() - t0:.0f} s;"
-          " targets mean / std: " + ", ".join(f"{n} {m:.2f} / {s:.2f}" for n, m, s in
-                                              zip(TARGETS, y.mean(0), y.std(0))))  # fmt: skip
+    stats = zip(TARGETS, y.mean(0), y.std(0), strict=True)
+    print(
+        f"{len(frames)} frames from {args.episodes} episodes in {time.perf_counter() - t0:.0f} s;"
+        " targets mean / std: " + ", ".join(f"{n} {m:.2f} / {s:.2f}" for n, m, s in stats)
+    )
     test = ids >= np.quantile(np.unique(ids), 0.8)  # the last fifth of the episodes
     x = torch.as_tensor(frames).float() / 255.0
     mean, std = y[~test].mean(0), y[~test].std(0)
@@ -97,7 +99,7 @@ def main() -> None:
                 truth = target[test_idx]
                 r2 = 1 - (pred - truth).pow(2).mean(0) / truth.var(0)
             print(f"step {step:5d}  held-out R^2  " + "  ".join(
-                f"{n} {v:.3f}" for n, v in zip(TARGETS, r2.tolist())) +
+                f"{n} {v:.3f}" for n, v in zip(TARGETS, r2.tolist(), strict=True)) +
                 f"   ({time.perf_counter() - t_train:.0f} s)", flush=True)  # fmt: skip
 
 

@@ -59,8 +59,9 @@ def probe(model, n: int = 400, seed: int = 0) -> list[str]:
         if not m.any():
             continue
         best = np.bincount(q[m].argmax(1), minlength=len(ACTIONS))
+        u_pct = np.round(np.percentile(u[m], [10, 50, 90]), 2)
         line = (f"{name:11s} n={int(m.sum()):3d}  Q(a=-1..1) {np.round(q[m].mean(0), 2)}  "
-                f"argmax counts {best}  u p10/50/90 {np.round(np.percentile(u[m], [10, 50, 90]), 2)}")  # fmt: skip
+                f"argmax counts {best}  u p10/50/90 {u_pct}")  # fmt: skip
         if ttc_pred is not None:
             line += f"  TTC head {ttc_pred[m].mean():.2f} s (true {ttc[m].mean():.2f})"
         lines.append(line)
@@ -76,8 +77,13 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=1000)
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--route-length", type=float, default=None)
-    parser.add_argument("--td3", nargs="*", default=[], metavar="KEY=VALUE",
-                        help="TD3 settings over the preset's (SB3 names; CogTD3's options)")  # fmt: skip
+    parser.add_argument(
+        "--td3",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="TD3 settings over the preset's (SB3 names, CogTD3's options)",
+    )
     parser.add_argument("--reward-model", default=None, help="for method 'ours'")
     parser.add_argument("--dataset", default=None, help="for methods 'bc', 'phil'")
     args = parser.parse_args()

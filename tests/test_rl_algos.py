@@ -157,7 +157,9 @@ def test_pre_tanh_penalty_is_the_mean_square_of_the_action_head_input(filled):
         # The penalty's gradient on the action layer's bias is 0.5 * 2 * mean(u): it moves u to 0.
         bias = model.actor.mu[-2].bias
         model.actor.optimizer.zero_grad()
-        (model.pre_tanh_weight * model.policy_actions(batch.observations)[1].pow(2).mean()).backward()
+        (
+            model.pre_tanh_weight * model.policy_actions(batch.observations)[1].pow(2).mean()
+        ).backward()
         assert bias.grad.item() == pytest.approx(float(pre.detach().mean()), rel=1e-4)
     finally:
         model.pre_tanh_weight = 0.0

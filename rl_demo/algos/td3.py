@@ -214,8 +214,10 @@ class CogTD3(TD3):
         if not self.augment_shift_px or batch.observations.dim() != 4:
             return batch
         pad = self.augment_shift_px
-        return batch._replace(observations=random_shift(batch.observations, pad),
-                              next_observations=random_shift(batch.next_observations, pad))  # fmt: skip
+        return batch._replace(
+            observations=random_shift(batch.observations, pad),
+            next_observations=random_shift(batch.next_observations, pad),
+        )
 
     def _after_critic_step(self, batch) -> dict[str, float]:
         """Hook for subclasses (extra critics, multipliers); returns values to log."""
