@@ -80,8 +80,9 @@ class AttentionCNN(BaseFeaturesExtractor):
         self.attention = nn.MultiheadAttention(c_in, n_heads, batch_first=True)
         self.norm = nn.LayerNorm(c_in)
         # Linear -> LayerNorm -> tanh (DrQ-v2's trunk), not Linear -> ReLU: the frames differ
-        # between states in a few pixels, and with ReLU features TD3's critic and actor lost
-        # what state they were in within ~1,000 updates (docs/rl-benchmark.md, "Making the
+        # between states in a few pixels; with the ReLU trunk TD3's critic and actor lost what
+        # state they were in within ~1,000 updates and no pilot learned braking, with this
+        # trunk and CogTD3's pre-tanh penalty some did (docs/rl-benchmark.md, "Making the
         # image policy learn braking").
         self.linear = nn.Sequential(
             nn.Linear(n_cells * c_in, features_dim), nn.LayerNorm(features_dim), nn.Tanh()
