@@ -24,7 +24,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -89,21 +88,18 @@ def main() -> None:
     args = parser.parse_args()
 
     import torch
+
+    # the same KEY=VALUE reading as the learning pilot (this script's folder is on sys.path)
+    from bench_rl_learning import parse_value
     from stable_baselines3.common.logger import Logger
 
     from rl_demo.bench import SCENARIOS, RunSpec, build_run, evaluate
     from rl_demo.metrics import summarize
     from rl_demo.presets import PRESETS
 
-    def value(text: str):
-        try:
-            return json.loads(text)
-        except ValueError:
-            return text
-
     torch.set_num_threads(1)
     preset = PRESETS[args.preset]
-    td3 = {**preset.td3, **{k: value(v) for k, v in (kv.split("=", 1) for kv in args.td3)}}
+    td3 = {**preset.td3, **{k: parse_value(v) for k, v in (kv.split("=", 1) for kv in args.td3)}}
     changes = {"td3": td3, "total_timesteps": args.steps}
     if args.route_length is not None:
         changes["route_length_m"] = args.route_length
