@@ -286,8 +286,10 @@ def _cmd_bench_rl(args: argparse.Namespace) -> int:
         scheduler=args.scheduler, overwrite=args.overwrite, progress=not args.quiet,
     )  # fmt: skip
     print((args.out / "table2.md").read_text(), end="")
+    print("\nreference drivers (read info, not frames) on the same evaluation episodes:")
+    print((args.out / "references.md").read_text(), end="")
     print(f"bench-rl ({args.preset}): {len(table)} rows in {time.perf_counter() - t0:.0f} s; "
-          f"table2.csv, table2.md, curves.png, attention.png in {args.out}")  # fmt: skip
+          f"table2, references (.csv, .md), curves.png, attention.png in {args.out}")  # fmt: skip
     return 0
 
 
@@ -312,7 +314,9 @@ def _add_bench_rl_parser(sub) -> None:
         "the evaluation map (route completion, infraction penalty x0.6 per collision, driving "
         "score); writes OUT/runs/<run>/ (config, provenance with the reward model's checksum, "
         "episodes, training curve, attention maps), then table2.csv/.md (mean +- std over "
-        "seeds), curves.png and attention.png. Finished runs with the same configuration are "
+        "seeds), references.csv/.md (a scripted driver, full throttle and standing still on the "
+        "same evaluation episodes: the bounds to read Table 2 against), curves.png and "
+        "attention.png. Finished runs with the same configuration are "
         f"reused; a killed run restarts cleanly. Presets: {presets}.",
     )
     p.add_argument("--out", required=True, type=Path, help="output folder (created or resumed)")

@@ -13,7 +13,9 @@ so a killed benchmark leaves no half run: rerunning it reuses the finished runs 
 finished run made with another configuration is refused (``--overwrite`` redoes it). The grid
 runs through joblib (``--n-jobs``) or a Dask cluster (``--scheduler``). Then ``OUT/`` gets
 ``table2.csv`` and ``table2.md`` (mean +- std over seeds of RC, IP, DS per scenario and
-method), ``runs.csv``, ``curves.png``, ``attention.png`` and its ``provenance.json``.
+method), ``references.csv`` and ``references.md`` (the scripted driver, full throttle and
+standing still on the same evaluation episodes: the bounds to read Table 2 against),
+``runs.csv``, ``curves.png``, ``attention.png`` and its ``provenance.json``.
 
 Methods: a registry ``name -> Method`` (:data:`METHODS`). A builder is
 ``build(env, config, seed, **context) -> SB3 model`` with ``config = {"policy", "policy_kwargs",
@@ -50,7 +52,14 @@ from cogdata.safety import (
     temp_prefix,
 )
 
-from .metrics import Episode, episode_table, markdown_table, mean_std_table, summarize
+from .metrics import (
+    Episode,
+    episode_table,
+    markdown_table,
+    mean_std_table,
+    reference_markdown,
+    summarize,
+)
 from .presets import PRESETS, Preset
 
 logger = logging.getLogger("rl_demo.bench")
@@ -313,6 +322,28 @@ class _EpisodeLog:
         self.callback = Callback()
 
 
+def _rollout(env, seed: int, act: Callable, observe: Callable | None = None) -> tuple:
+    """One episode of ``act(obs, info) -> action``; ``observe(step, obs)`` sees each observation.
+
+    Returns its :class:`~rl_demo.metrics.Episode` and the sums of its weighted reward terms.
+    """
+    obs, info = env.reset(seed=seed)
+    done, ep_return, length, collisions, sums = False, 0.0, 0, 0, {}
+    while not done:
+        if observe is not None:
+            observe(length, obs)
+        obs, reward, terminated, truncated, info = env.step(act(obs, info))
+        ep_return += float(reward)
+        length += 1
+        collisions += int(bool(info.get("crashed", False)))
+        _add_terms(sums, info)
+        done = terminated or truncated
+    success = info.get("success")
+    success = None if success is None else bool(success)
+    rc = float(info.get("route_completion", 0.0))
+    return Episode(rc, collisions, success, length, ep_return), sums
+
+
 def evaluate(model, env_id: str, episodes: int, *, seed0: int = 10_000, attention_at=()) -> tuple:
     """Deterministic episodes on the evaluation map; the attention maps of the first one.
 
@@ -324,31 +355,70 @@ def evaluate(model, env_id: str, episodes: int, *, seed0: int = 10_000, attentio
 
     import rl_demo.envs  # noqa: F401
 
+    def act(obs, info):
+        return model.predict(obs[None], deterministic=True)[0][0]
+
+    def observe(step, obs):
+        if step in attention_at:
+            frames.append(obs)
+
     env = gym.make(env_id, map="eval")
     out, frames, term_sums = [], [], []
     for k in range(episodes):
-        obs, info = env.reset(seed=seed0 + k)
-        done, ep_return, length, collisions, sums = False, 0.0, 0, 0, {}
-        while not done:
-            if k == 0 and length in attention_at:
-                frames.append(obs)
-            action, _ = model.predict(obs[None], deterministic=True)
-            obs, reward, terminated, truncated, info = env.step(action[0])
-            ep_return += float(reward)
-            length += 1
-            collisions += int(bool(info.get("crashed", False)))
-            _add_terms(sums, info)
-            done = terminated or truncated
-        success = info.get("success")
-        success = None if success is None else bool(success)
-        rc = float(info.get("route_completion", 0.0))
-        out.append(Episode(rc, collisions, success, length, ep_return))
+        episode, sums = _rollout(env, seed0 + k, act, observe if k == 0 else None)
+        out.append(episode)
         term_sums.append({f"r_{t}": v for t, v in sums.items()})
     env.close()
     maps = np.zeros((0,))
     if frames and hasattr(model.policy, "attention_map"):
         maps = model.policy.attention_map(np.stack(frames))
     return out, (np.stack(frames) if frames else np.zeros((0,), np.uint8), maps), term_sums
+
+
+def _constant_driver(action: float) -> Callable[[dict], np.ndarray]:
+    def drive(info: dict) -> np.ndarray:
+        return np.array([action], np.float32)
+
+    return drive
+
+
+def reference_drivers(scenario: str) -> dict[str, Callable[[dict], np.ndarray]]:
+    """Drivers that read ``info``, not the frames, as bounds for Table 2: the scenario's
+    scripted driver (ACC for braking, gap acceptance for the left turn; what a good policy
+    can reach), constant full throttle and standing still (full brake)."""
+    from .envs.scripted import acc_action, gap_accepting_action
+
+    scripted = {"braking": ("scripted ACC", acc_action),
+                "leftturn": ("scripted gap acceptance", gap_accepting_action)}  # fmt: skip
+    drivers = {}
+    if scenario in scripted:
+        name, driver = scripted[scenario]
+        drivers[name] = driver
+    drivers["full throttle"] = _constant_driver(1.0)
+    drivers["stand still"] = _constant_driver(-1.0)
+    return drivers
+
+
+def reference_table(
+    scenarios: Sequence[str], episodes: int, *, seed0: int = 10_000
+) -> pd.DataFrame:
+    """RC, IP, DS and the collision rate of :func:`reference_drivers` on the evaluation
+    episodes every run is scored on (the evaluation map, seeds ``seed0, seed0 + 1, ...``)."""
+    import gymnasium as gym
+
+    import rl_demo.envs  # noqa: F401
+
+    rows = []
+    for scenario in scenarios:
+        for name, driver in reference_drivers(scenario).items():
+            env = gym.make(SCENARIOS[scenario], map="eval")
+            act = lambda obs, info, driver=driver: driver(info)  # noqa: E731
+            eps = [_rollout(env, seed0 + k, act)[0] for k in range(episodes)]
+            env.close()
+            success = [e.success for e in eps if e.success is not None]
+            rows.append({"scenario": scenario, "driver": name, **summarize(eps),
+                         "success_rate": float(np.mean(success)) if success else None})  # fmt: skip
+    return pd.DataFrame(rows)
 
 
 def build_run(spec: RunSpec):
@@ -625,6 +695,9 @@ def run_benchmark(
         io.write_text(out / "runs.csv", runs.to_csv(index=False))
         io.write_text(out / "table2.csv", table.to_csv(index=False, float_format="%.4g"))
         io.write_text(out / "table2.md", markdown_table(table))
+        references = reference_table(scenarios, preset.eval_episodes)
+        io.write_text(out / "references.csv", references.to_csv(index=False, float_format="%.4g"))
+        io.write_text(out / "references.md", reference_markdown(references))
         plot_curves(out / "curves.png", runs_dir, specs)
         plot_attention(out / "attention.png", runs_dir, specs)
         parameters = {

@@ -112,3 +112,15 @@ def markdown_table(table: pd.DataFrame) -> str:
             f"{row.n_seeds} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def reference_markdown(table: pd.DataFrame) -> str:
+    """The reference drivers' rows (:func:`rl_demo.bench.reference_table`) as Markdown."""
+    lines = ["| scenario | reference driver | RC (%) | IP | DS (%) | collisions | episodes |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for row in table.itertuples(index=False):
+        lines.append(
+            f"| {row.scenario} | {row.driver} | {row.RC:.1f} | {row.IP:.2f} | {row.DS:.1f} | "
+            f"{row.collision_rate * 100:.0f} % | {row.n_episodes} |"
+        )
+    return "\n".join(lines) + "\n"

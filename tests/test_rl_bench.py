@@ -68,6 +68,29 @@ def test_bench_writes_table_figures_and_provenance(bench_out, trained):
     assert {"r_collide", "r_idle", "r_gap"} <= set(terms)
     np.testing.assert_allclose(episodes[terms].sum(axis=1), episodes["ep_return"], rtol=1e-4,
                                atol=1e-3)  # fmt: skip
+    # the reference drivers on the same evaluation episode, beside Table 2
+    refs = pd.read_csv(out / "references.csv").set_index("driver")
+    assert list(refs.index) == ["scripted ACC", "full throttle", "stand still"]
+    assert "| braking | scripted ACC |" in (out / "references.md").read_text()
+
+
+def test_reference_drivers_bound_the_table_on_both_scenarios():
+    """The scripted drivers solve the evaluation map (ACC: whole route, no collision; gap
+    acceptance: no collision), full throttle collides on braking, standing still never
+    collides and goes nowhere: on the evaluation episodes every run is scored on."""
+    refs = bench.reference_table(["braking", "leftturn"], episodes=3)
+    refs = refs.set_index(["scenario", "driver"])
+    acc = refs.loc[("braking", "scripted ACC")]
+    assert acc["collision_rate"] == 0 and acc["RC"] == pytest.approx(100.0)
+    assert refs.loc[("braking", "full throttle"), "collision_rate"] == 1.0
+    gap = refs.loc[("leftturn", "scripted gap acceptance")]
+    assert gap["collision_rate"] == 0 and gap["success_rate"] >= 2 / 3
+    for scenario in ("braking", "leftturn"):
+        still = refs.loc[(scenario, "stand still")]
+        assert still["collision_rate"] == 0 and still["RC"] < 5
+        assert still["DS"] < refs.loc[(scenario, "full throttle"), "DS"]
+    assert refs.loc[("leftturn", "stand still"), "success_rate"] == 0
+    assert np.isnan(refs.loc[("braking", "full throttle"), "success_rate"])
 
 
 def test_training_log_sums_every_reward_term_per_episode():
