@@ -269,7 +269,10 @@ def test_td3_lowers_collision_rate_on_low_dimensional_braking():
 
     venv = DummyVecEnv([make])
     venv.seed(0)
+    # The presets' pre-tanh penalty (docs/rl-benchmark.md): without it this run, SB3's default
+    # actor (400-300 units), ended at 10/10 evaluation collisions (measured at 5e333b2).
     model = CogTD3("MlpPolicy", venv, seed=0, learning_starts=500, batch_size=128,
+                   pre_tanh_weight=PRESETS["laptop"].td3["pre_tanh_weight"],
                    action_noise=NormalActionNoise(np.zeros(1), np.full(1, 0.2)))  # fmt: skip
     full_throttle, _ = collision_rate(lambda o: np.ones(1, dtype=np.float32))
     model.learn(6000)
