@@ -116,11 +116,12 @@ def markdown_table(table: pd.DataFrame) -> str:
 
 def reference_markdown(table: pd.DataFrame) -> str:
     """The reference drivers' rows (:func:`rl_demo.bench.reference_table`) as Markdown."""
-    lines = ["| scenario | reference driver | RC (%) | IP | DS (%) | collisions | episodes |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = ["| scenario | reference driver | RC (%) | IP | DS (%) | collisions | success | "
+             "episodes |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for row in table.itertuples(index=False):
+        success = "-" if pd.isna(row.success_rate) else f"{row.success_rate * 100:.0f} %"
         lines.append(
             f"| {row.scenario} | {row.driver} | {row.RC:.1f} | {row.IP:.2f} | {row.DS:.1f} | "
-            f"{row.collision_rate * 100:.0f} % | {row.n_episodes} |"
+            f"{row.collision_rate * 100:.0f} % | {success} | {row.n_episodes} |"
         )
     return "\n".join(lines) + "\n"
