@@ -27,6 +27,27 @@ NA = "n/a"
 
 
 # -- atomic writes ---------------------------------------------------------------------------
+def umask() -> int:
+    """The process's umask, read without changing it where the system reports it (Linux:
+    ``/proc/self/status``); elsewhere set and restored at once."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def plain_mode(path: str | Path, *, folder: bool = False) -> None:
+    """Give ``path`` the permissions a plain ``open()`` or ``mkdir()`` would (0666 or 0777 less
+    the umask), not ``mkstemp``'s 0600 or ``mkdtemp``'s 0700: outputs readable where the
+    user's umask lets them be (a lab's shared dataset)."""
+    os.chmod(path, (0o777 if folder else 0o666) & ~umask())
+
+
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success."""
@@ -35,6 +56,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
+    plain_mode(tmp_path)
     try:
         yield tmp_path
         os.replace(tmp_path, path)
@@ -55,6 +77,7 @@ def atomic_dir(path: str | Path, *, overwrite: bool = False) -> Iterator[Path]:
         raise DatasetError(path, "already exists: choose another --out or pass --overwrite")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
+    plain_mode(tmp, folder=True)
     try:
         yield tmp
         replace_dir(tmp, path, old_prefix=f".{path.name}.old-{os.getpid()}-")

@@ -40,7 +40,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from .errors import DatasetError
-from .io import replace_dir
+from .io import plain_mode, replace_dir
 
 #: Name of the provenance record an output folder holds (the key to ``--overwrite``).
 PROVENANCE = "provenance.json"
@@ -234,9 +234,7 @@ def remove_stale(folder: str | Path, prefix: str) -> list[Path]:
 def make_temp_dir(folder: str | Path, name: str) -> Path:
     """A new temporary folder in ``folder`` for the output ``name``, tagged with our pid."""
     tmp = Path(tempfile.mkdtemp(prefix=f"{temp_prefix(name)}{os.getpid()}-", dir=folder))
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)  # the permissions of a plain mkdir, not mkdtemp's 0700
+    plain_mode(tmp, folder=True)
     return tmp
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pandas as pd
@@ -93,6 +94,22 @@ def test_atomic_dir_is_all_or_nothing(tmp_path):
     with pytest.raises(DatasetError, match="already exists"):
         with io.atomic_dir(out):
             pass
+
+
+@pytest.mark.parametrize("mask", [0o022, 0o077])
+def test_atomic_outputs_get_a_plain_writes_permissions(tmp_path, mask):
+    """Files and folders written atomically get 0666/0777 less the umask (a shared dataset
+    is readable where the umask allows it), not mkstemp's 0600 or mkdtemp's 0700."""
+    old = os.umask(mask)
+    try:
+        assert io.umask() == mask
+        io.write_json(tmp_path / "a.json", {"a": 1})
+        with io.atomic_dir(tmp_path / "ds") as tmp:
+            (tmp / "b.txt").write_text("x")
+    finally:
+        os.umask(old)
+    assert (tmp_path / "a.json").stat().st_mode & 0o777 == 0o666 & ~mask
+    assert (tmp_path / "ds").stat().st_mode & 0o777 == 0o777 & ~mask
 
 
 def test_physio_roundtrip_and_deterministic_gzip(tmp_path):

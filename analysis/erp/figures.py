@@ -429,16 +429,12 @@ def save_figures(
     rename, so that it holds exactly these figures: none is left from an earlier run (whose
     figures may have other names: other channels, conditions or columns).
     """
-    import os
 
     from cogdata.io import atomic_dir, atomic_path
 
     out_dir = Path(out_dir)
     if replace:
         with atomic_dir(out_dir, overwrite=True) as tmp:
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o777 & ~umask)  # a plain mkdir's permissions, not mkdtemp's 0700
             for name, fig in figures.items():
                 fig.savefig(tmp / f"{name}.png", format="png", dpi=dpi)
         return {name: out_dir / f"{name}.png" for name in figures}

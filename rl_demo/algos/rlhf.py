@@ -46,6 +46,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from cogdata.errors import DatasetError
+from cogdata.io import plain_mode
 from cogdata.layout import FRAME_RATE
 from cogdata.scene import DriveParams
 
@@ -124,6 +125,7 @@ class ClipSet:
             raise FileExistsError(f"{folder} exists: choose a new folder for the clips")
         folder.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+        plain_mode(tmp, folder=True)
         try:
             np.save(tmp / "frames.npy", self.frames)
             np.save(tmp / "actions.npy", self.actions)
