@@ -410,14 +410,14 @@ def reference_table(
 
     rows = []
     for scenario in scenarios:
+        env = gym.make(SCENARIOS[scenario], map="eval")
         for name, driver in reference_drivers(scenario).items():
-            env = gym.make(SCENARIOS[scenario], map="eval")
             act = lambda obs, info, driver=driver: driver(info)  # noqa: E731
             eps = [_rollout(env, seed0 + k, act)[0] for k in range(episodes)]
-            env.close()
             success = [e.success for e in eps if e.success is not None]
             rows.append({"scenario": scenario, "driver": name, **summarize(eps),
                          "success_rate": float(np.mean(success)) if success else None})  # fmt: skip
+        env.close()
     return pd.DataFrame(rows)
 
 

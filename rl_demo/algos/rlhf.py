@@ -31,9 +31,6 @@ Config (``config["rlhf"]``): ``n_clips`` (200), ``n_pairs`` (600), ``error_rate`
 from __future__ import annotations
 
 import math
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,7 +43,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from cogdata.errors import DatasetError
-from cogdata.io import plain_mode
+from cogdata.io import atomic_dir
 from cogdata.layout import FRAME_RATE
 from cogdata.scene import DriveParams
 
@@ -123,10 +120,7 @@ class ClipSet:
         folder = Path(folder)
         if folder.exists():
             raise FileExistsError(f"{folder} exists: choose a new folder for the clips")
-        folder.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
-        plain_mode(tmp, folder=True)
-        try:
+        with atomic_dir(folder) as tmp:
             np.save(tmp / "frames.npy", self.frames)
             np.save(tmp / "actions.npy", self.actions)
             table = pd.DataFrame(
@@ -134,10 +128,6 @@ class ClipSet:
             )
             table.to_csv(tmp / "clips.tsv", sep="\t", index=False, float_format="%.4f")
             (tmp / "frame_stack.txt").write_text(f"{self.frame_stack}\n")
-            os.replace(tmp, folder)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
         return folder
 
     @classmethod
