@@ -180,3 +180,21 @@ def labels_copy(tiny_root, tmp_path) -> Path:
     path.parent.mkdir()
     truth_labels(tiny_root).to_csv(path, sep="\t", index=False, na_rep="n/a")
     return path
+
+
+@pytest.fixture(scope="module")
+def demos(tiny_root):
+    """The tiny dataset's braking demonstrations (rl_demo.demos.load_demonstrations)."""
+    from rl_demo.demos import load_demonstrations
+
+    return load_demonstrations(tiny_root)
+
+
+@pytest.fixture(scope="module")
+def braking_env():
+    """A 5-s EmergencyBrakingEnv (image track) shared by a module's tests."""
+    from rl_demo.envs import EmergencyBrakingEnv
+
+    env = EmergencyBrakingEnv(max_duration_s=5.0)
+    yield env
+    env.close()

@@ -13,7 +13,7 @@ pytest.importorskip("gymnasium")
 pytest.importorskip("highway_env")
 pytest.importorskip("stable_baselines3")
 
-from rl_presets import tiny_preset  # noqa: E402
+from rl_tiny import tiny_preset  # noqa: E402
 
 from cogdata import io  # noqa: E402
 from cogdata.safety import OutputError, temp_prefix  # noqa: E402

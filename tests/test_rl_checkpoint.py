@@ -18,7 +18,7 @@ pytest.importorskip("highway_env")
 pytest.importorskip("stable_baselines3")
 
 import torch  # noqa: E402
-from rl_presets import tiny_preset  # noqa: E402
+from rl_tiny import tiny_preset  # noqa: E402
 
 from cogdata.io import umask  # noqa: E402
 from cogreward.cli import main  # noqa: E402

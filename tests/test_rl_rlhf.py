@@ -10,6 +10,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import gymnasium as gym  # noqa: E402
+from rl_tiny import synthetic_clips, tiny_cnn_config  # noqa: E402
 
 from rl_demo.algos.rlhf import (  # noqa: E402
     RLHF_DEFAULTS,
@@ -22,55 +23,6 @@ from rl_demo.algos.rlhf import (  # noqa: E402
     collect_clips,
     read_preferences,
 )
-
-
-def _tiny_config(**rlhf) -> dict:
-    """TD3 with a small CNN (any SB3 policy works) and the given ``rlhf`` options."""
-    import torch as th
-    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-
-    class TinyCnn(BaseFeaturesExtractor):
-        def __init__(self, observation_space, features_dim: int = 16):
-            super().__init__(observation_space, features_dim)
-            self.net = th.nn.Sequential(
-                th.nn.Conv2d(observation_space.shape[0], 4, 5, stride=3), th.nn.ReLU(),
-                th.nn.AdaptiveAvgPool2d((2, 4)), th.nn.Flatten(), th.nn.Linear(32, features_dim),
-            )  # fmt: skip
-
-        def forward(self, obs):
-            return self.net(obs)
-
-    return {
-        "policy": "CnnPolicy",
-        "policy_kwargs": {"features_extractor_class": TinyCnn, "net_arch": [16]},
-        "td3": {"buffer_size": 2000, "learning_starts": 50, "batch_size": 16},
-        "rlhf": rlhf,
-    }
-
-
-def _clips(n: int, seed: int, steps: int = 20, k: int = 3) -> ClipSet:
-    """Clips closing in on a lead box at 2 m/s from a gap drawn in [1, 16] m, drawn in
-    perspective (bottom edge, height and width ~ 1 / distance): TTC = gap / 2 s (capped at 5 s),
-    a collision on every step with gap <= 0."""
-    rng = np.random.default_rng(seed)
-    g0 = rng.uniform(1.0, 16.0, n)
-    t = (np.arange(-(k - 1), steps) + 1) * 0.1
-    gap = g0[:, None] - 2.0 * t[None, :]
-    frames = np.zeros((n, steps + k - 1, 45, 80), np.uint8)
-    frames[:, :, 20:] = 90
-    d = np.maximum(gap, 0.05) + 2.25
-    bottom, half_w = np.minimum(20 + 48 / d, 45), np.minimum(36 / d, 40)
-    top = np.maximum(bottom - 60 / d, 0)
-    for i in range(n):
-        for j in range(steps + k - 1):
-            rows = slice(int(top[i, j]), int(np.ceil(bottom[i, j])))
-            cols = slice(int(40 - half_w[i, j]), int(np.ceil(40 + half_w[i, j])))
-            frames[i, j, rows, cols] = 240
-    step_gap = gap[:, k - 1 :]
-    ids = [f"ep{seed}-t{i:04d}" for i in range(n)]
-    return ClipSet(ids, frames, np.zeros((n, steps, 1), np.float32), (step_gap <= 0).sum(1),
-                   np.clip(step_gap / 2.0, 0, 5).min(1), k)  # fmt: skip
-
 
 # -- scripted clips on both scenarios ------------------------------------------------------------
 
@@ -123,9 +75,10 @@ def test_agent_clips_follow_the_schedule_and_are_the_agents_transitions():
 
     venv = DummyVecEnv([lambda: EmergencyBrakingEnv(max_duration_s=5.0) for _ in range(2)])
     venv.seed(0)
-    config = _tiny_config(n_pairs=40, initial_share=0.5, rounds=3, round_clips=3, epochs=1,
-                          refit_epochs=1, holdout=0.2)  # fmt: skip
-    model = build_rlhf(venv, config, seed=0, clips=_clips(30, 0))
+    config = tiny_cnn_config(rlhf={"n_pairs": 40, "initial_share": 0.5, "rounds": 3,
+                                   "round_clips": 3, "epochs": 1, "refit_epochs": 1,
+                                   "holdout": 0.2})  # fmt: skip
+    model = build_rlhf(venv, config, seed=0, clips=synthetic_clips(30, 0))
     model.learn(400)
     rounds = model.rlhf_history["rounds"]
     assert [r["timestep"] for r in rounds] == [0, 100, 200, 300]
@@ -212,7 +165,7 @@ def test_preferences_from_a_csv_train_the_model_and_a_bad_csv_is_refused(tmp_pat
     from rl_demo.algos.rlhf import safer
     from rl_demo.envs import EmergencyBrakingEnv
 
-    clips = ClipSet.load(_clips(16, 5).save(tmp_path / "clips"))
+    clips = ClipSet.load(synthetic_clips(16, 5).save(tmp_path / "clips"))
     rng = np.random.default_rng(0)
     left = rng.integers(0, 16, 40)
     right = (left + rng.integers(1, 16, 40)) % 16
@@ -223,17 +176,17 @@ def test_preferences_from_a_csv_train_the_model_and_a_bad_csv_is_refused(tmp_pat
     csv.write_text("left,right,choice,annotator\n" + "\n".join(rows) + "\n")
     assert len(read_preferences(csv, clips.ids)) == 40
     venv = DummyVecEnv([lambda: EmergencyBrakingEnv(max_duration_s=5.0)])
-    model = build_rlhf(venv, _tiny_config(epochs=2, rounds=3), seed=0, clips=clips,
+    model = build_rlhf(venv, tiny_cnn_config(rlhf={"epochs": 2, "rounds": 3}), seed=0, clips=clips,
                        preferences=csv)  # fmt: skip
     model.learn(120)
     assert [r["timestep"] for r in model.rlhf_history["rounds"]] == [0]  # no rounds
     assert model.rlhf_history["n_pairs"] == 40 and model.preference_learner.annotator is None
     with pytest.raises(ValueError, match="need the clip set"):
-        build_rlhf(venv, _tiny_config(), seed=0, preferences=csv)
+        build_rlhf(venv, tiny_cnn_config(), seed=0, preferences=csv)
     binary = tmp_path / "answers.xlsx"
     binary.write_bytes(b"PK\x03\x04\xff\xfe\x00\x81" * 20)
     with pytest.raises(PreferenceError) as info:
-        build_rlhf(venv, _tiny_config(), seed=0, clips=clips, preferences=binary)
+        build_rlhf(venv, tiny_cnn_config(), seed=0, clips=clips, preferences=binary)
     message = str(info.value)
     assert "\n" not in message and str(binary) in message and "left,right,choice" in message
     venv.close()
@@ -248,7 +201,7 @@ def test_learner_orders_held_out_pairs_as_the_annotator():
     its errors) and > 75 % as its noisy answers (at most ~90 % is reachable); the held-out
     answers are never trained on."""
     options = {**RLHF_DEFAULTS, "n_pairs": 300, "initial_share": 1.0, "epochs": 4}
-    learner = PreferenceLearner(_clips(150, 7), options, seed=0,
+    learner = PreferenceLearner(synthetic_clips(150, 7), options, seed=0,
                                 annotator=SimulatedAnnotator(0.1, 0.5, seed=0))  # fmt: skip
     (fit,) = learner.history
     assert fit["n_preferences"] == 300 and 35 <= fit["n_heldout"] <= 85  # 60 +- 3 sd
@@ -266,7 +219,7 @@ def test_bench_rl_takes_a_clip_set_and_people_s_preferences(tmp_path, monkeypatc
     from rl_demo import bench
     from rl_demo.presets import PRESETS
 
-    clips = _clips(6, 1)
+    clips = synthetic_clips(6, 1)
     clips.env_id = "cogreward/EmergencyBraking-v0"
     folder = clips.save(tmp_path / "clips")
     csv = tmp_path / "answers.csv"
@@ -305,3 +258,184 @@ def test_bench_rl_takes_a_clip_set_and_people_s_preferences(tmp_path, monkeypatc
     assert seen["clips"].ids == clips.ids and seen["preferences"] == str(csv)
     other = bench.RunSpec("braking", "vanilla", 0, PRESETS["smoke"], rlhf_clips=str(folder))
     assert other.config()["rlhf_clips"] is None
+
+
+# -- preference model, annotator, CSV and wrapper -----------------------------------------------
+
+
+def test_bradley_terry_model_recovers_a_known_preference():
+    """Trained on 360 pairs of 120 clips labelled by an annotator with a 10 % error rate (and
+    cannot-tell answers), the model orders > 90 % of the decided pairs of 80 unseen clips as
+    the truth does (fewer collisions, then larger smallest TTC)."""
+    from rl_demo.algos.rlhf import (
+        SimulatedAnnotator,
+        preference_accuracy,
+        safer,
+        train_preference_model,
+    )
+
+    train, held = synthetic_clips(120, 0), synthetic_clips(80, 1)
+    annotator = SimulatedAnnotator(error_rate=0.1, ttc_margin_s=0.5, seed=0)
+    prefs = annotator.annotate(train, 360)
+    index = train.index()
+    left, right = prefs["left"].map(index).to_numpy(), prefs["right"].map(index).to_numpy()
+    truth = safer(train, left, right, 0.5)
+    decided = truth != "cannot_tell"
+    error = np.mean(prefs["choice"].to_numpy()[decided] != truth[decided])
+    assert 0.05 < error < 0.16, error  # the stated error rate (binomial, ~300 decided pairs)
+    assert (prefs["choice"] == "cannot_tell").sum() == (~decided).sum() > 10
+    net, history = train_preference_model(
+        train, prefs, epochs=4, learning_rate=3e-3, batch_pairs=32, seed=0
+    )
+    rng = np.random.default_rng(5)
+    hl = rng.integers(0, len(held), 400)
+    hr = (hl + rng.integers(1, len(held), 400)) % len(held)
+    held_truth = safer(held, hl, hr, 0.5)
+    assert (held_truth != "cannot_tell").sum() > 250
+    accuracy = preference_accuracy(net, held, hl, hr, held_truth)
+    assert accuracy > 0.9, (accuracy, history["loss"])
+    # standardised on the training clips' steps
+    from rl_demo.algos.rlhf import PreferenceReward
+
+    r = PreferenceReward(net)(train.observations(np.arange(20)).reshape(-1, 3, 45, 80))
+    assert abs(r.mean()) < 0.6 and 0.3 < r.std() < 2.0
+
+
+def test_annotator_is_seeded_and_cannot_tell_close_clips():
+    from rl_demo.algos.rlhf import SimulatedAnnotator
+
+    clips = synthetic_clips(30, 2, steps=4)
+    clips.min_ttc[:] = np.linspace(0, 5, 30)
+    clips.collisions[:] = 0
+    clips.collisions[0] = 1
+    left, right = np.array([0, 2, 10, 29]), np.array([1, 3, 20, 28])
+    exact = SimulatedAnnotator(error_rate=0.0, ttc_margin_s=0.5)(clips, left, right)
+    # a collision loses; 0.17 s apart is too close to tell; 1.7 s is not
+    assert list(exact) == ["right", "cannot_tell", "right", "cannot_tell"]
+    a = SimulatedAnnotator(error_rate=0.3, seed=4).annotate(clips, 200)
+    b = SimulatedAnnotator(error_rate=0.3, seed=4).annotate(clips, 200)
+    assert a.equals(b) and set(a["choice"]) <= {"left", "right", "cannot_tell"}
+    with pytest.raises(ValueError, match="error_rate"):
+        SimulatedAnnotator(error_rate=0.7)
+
+
+def test_preferences_csv_and_clip_set_round_trip(tmp_path):
+    from rl_demo.algos.rlhf import ClipSet, PreferenceError, read_preferences
+
+    clips = synthetic_clips(4, 3, steps=5)
+    folder = clips.save(tmp_path / "clips")
+    back = ClipSet.load(folder)
+    assert back.ids == clips.ids and np.array_equal(back.frames, clips.frames)
+    np.testing.assert_allclose(back.min_ttc, clips.min_ttc, atol=1e-4)
+    a, b, c = clips.ids[:3]
+    good = tmp_path / "good.csv"
+    good.write_text(f"left,right,choice\n{a},{b},LEFT\n{b}, {c},cannot tell\n{c},{a},right\n")
+    table = read_preferences(good, clips.ids)
+    assert list(table["choice"]) == ["left", "cannot_tell", "right"]
+    assert list(table["right"]) == [b, c, a]
+    bad = {
+        "left,right\nx,y\n": "no choice column",
+        f"left,right,choice\n{a},nope,left\n": "line 2: right clip 'nope' is not in the clip set",
+        f"left,right,choice\n{a},{a},left\n": "against itself",
+        f"left,right,choice\n{a},{b},both\n": "line 2: choice 'both' is not left, right",
+        "left,right,choice\n": "holds no preference",
+    }
+    for i, (text, message) in enumerate(bad.items()):
+        path = tmp_path / f"bad{i}.csv"
+        path.write_text(text)
+        with pytest.raises(PreferenceError, match=message) as info:
+            read_preferences(path, clips.ids)
+        assert "\n" not in str(info.value) and str(path) in str(info.value)
+    with pytest.raises(PreferenceError, match="not found"):
+        read_preferences(tmp_path / "missing.csv", clips.ids)
+
+
+def test_preference_reward_wrapper_adds_the_model_reward(braking_env):
+    import torch as th
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from rl_demo.algos.rlhf import PreferenceReward, PreferenceRewardNet, PreferenceRewardWrapper
+    from rl_demo.envs import EmergencyBrakingEnv
+
+    th.manual_seed(0)
+    reward = PreferenceReward(PreferenceRewardNet())
+    plain = DummyVecEnv([lambda: EmergencyBrakingEnv(max_duration_s=5.0)])
+    wrapped = PreferenceRewardWrapper(
+        DummyVecEnv([lambda: EmergencyBrakingEnv(max_duration_s=5.0)]), reward, weight=2.0
+    )
+    plain.seed(3)
+    wrapped.seed(3)
+    plain.reset()
+    wrapped.reset()
+    for _ in range(5):
+        action = np.array([[0.3]], dtype=np.float32)
+        obs_p, r_p, _, _ = plain.step(action)
+        obs_w, r_w, _, info = wrapped.step(action)
+        np.testing.assert_array_equal(obs_p, obs_w)
+        expected = r_p + 2.0 * reward(obs_w)
+        np.testing.assert_allclose(r_w, expected, rtol=1e-5)
+        assert info[0]["rewards"]["pref"] == pytest.approx(2.0 * info[0]["reward_terms"]["pref"])
+        assert sum(info[0]["rewards"].values()) == pytest.approx(float(r_w[0]), rel=1e-5)
+
+
+@pytest.mark.slow
+def test_rlhf_on_braking_clips_then_td3(tmp_path):
+    """End to end on the braking env: scripted clips hold both collisions and safe driving; the
+    model trained on the simulated annotator's answers orders > 80 % of the decided pairs of
+    held-out env clips as the truth does; TD3 then runs on the wrapped reward."""
+    from rl_demo.algos.rlhf import (
+        ClipSet,
+        SimulatedAnnotator,
+        build_rlhf,
+        collect_clips,
+        preference_accuracy,
+        safer,
+    )
+    from rl_demo.envs import EmergencyBrakingEnv
+
+    env = EmergencyBrakingEnv(max_duration_s=20.0)
+    clips = collect_clips(env, 240, seed=0)
+    assert 0.1 < (clips.collisions > 0).mean() < 0.9
+    assert clips.min_ttc.max() >= 4.0
+
+    def sub(idx):
+        ids = [clips.ids[i] for i in idx]
+        return ClipSet(ids, clips.frames[idx], clips.actions[idx], clips.collisions[idx],
+                       clips.min_ttc[idx], clips.frame_stack)  # fmt: skip
+
+    train, held = sub(np.arange(160)), sub(np.arange(160, 240))
+    prefs = SimulatedAnnotator(0.1, 0.5, seed=0).annotate(train, 480)
+    config = tiny_cnn_config(rlhf={"epochs": 6, "learning_rate": 3e-3, "weight": 1.0})
+    model = build_rlhf(env, config, seed=0, clips=train, preferences=prefs)
+    rng = np.random.default_rng(5)
+    hl = rng.integers(0, 80, 400)
+    hr = (hl + rng.integers(1, 80, 400)) % 80
+    truth = safer(held, hl, hr, 0.5)
+    accuracy = preference_accuracy(model.preference_reward.net, held, hl, hr, truth)
+    assert accuracy > 0.8, accuracy
+    model.learn(100)
+    assert model.num_timesteps == 100
+
+
+def test_rlhf_from_a_saved_clip_set_and_a_csv_of_preferences(tmp_path, braking_env):
+    """The real-preference path: clips saved for people, their answers as a CSV, TD3 on top."""
+    from rl_demo.algos.rlhf import ClipSet, PreferenceRewardWrapper, build_rlhf, safer
+
+    folder = synthetic_clips(12, 4).save(tmp_path / "clips")
+    clips = ClipSet.load(folder)
+    rng = np.random.default_rng(0)
+    left = rng.integers(0, 12, 30)
+    right = (left + rng.integers(1, 12, 30)) % 12
+    answers = [c.replace("_", "-") for c in safer(clips, left, right, 0.5)]
+    lines = [
+        f"{clips.ids[a]},{clips.ids[b]},{c}" for a, b, c in zip(left, right, answers, strict=True)
+    ]
+    csv = tmp_path / "answers.csv"
+    csv.write_text("left,right,choice\n" + "\n".join(lines) + "\n")
+    config = tiny_cnn_config(rlhf={"epochs": 1, "weight": 0.5})
+    config["td3"] = {**config["td3"], "learning_starts": 10}
+    model = build_rlhf(braking_env, config, seed=0, clips=clips, preferences=csv)
+    assert model.rlhf_history["n_pairs"] == 30
+    assert isinstance(model.get_env(), PreferenceRewardWrapper)
+    model.learn(20)
+    assert model.num_timesteps == 20

@@ -15,7 +15,7 @@ pytest.importorskip("highway_env")
 pytest.importorskip("stable_baselines3")
 
 import gymnasium as gym  # noqa: E402
-from rl_presets import tiny_preset  # noqa: E402
+from rl_tiny import tiny_preset  # noqa: E402
 
 import rl_demo.envs  # noqa: E402, F401
 from rl_demo.envs import state  # noqa: E402
