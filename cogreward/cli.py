@@ -393,7 +393,8 @@ def _add_bench_rl_parser(sub) -> None:
         f"{p.name}: " + ", ".join(
             f"{t} track {q.total_timesteps} steps, {len(q.seeds)} seed(s)"
             for t, q in ((t, p.for_track(t)) for t in p.tracks)
-        ) + f", {p.eval_episodes} evaluation episodes"
+        ) + f", {p.eval_episodes} evaluation episodes, "
+        + ("every method" if p.methods is None else "methods " + ",".join(p.methods))
         for p in PRESETS.values()
     )  # fmt: skip
     p = sub.add_parser(
@@ -437,8 +438,9 @@ def _add_bench_rl_parser(sub) -> None:
                    "left,right,choice (clip ids; left, right or cannot-tell), in place of the "
                    "simulated annotator (no preferences asked during training)")  # fmt: skip
     p.add_argument("--methods", default=None,
-                   help="comma-separated methods, each once (default: every method built in "
-                   f"this version: {','.join(METHODS)})")  # fmt: skip
+                   help="comma-separated methods, each once (default: the preset's, see "
+                   "Presets above; methods built in this version: "
+                   f"{','.join(METHODS)})")  # fmt: skip
     p.add_argument("--scenarios", default=None,
                    help="comma-separated, each once: braking,leftturn (default: the "
                    "registered)")  # fmt: skip

@@ -48,6 +48,9 @@ class Preset:
         share of ``total_timesteps``, spread over its rounds).
     tracks : tuple of str
         The tracks the grid runs by default (:data:`TRACKS`; ``--tracks``).
+    methods : tuple of str | None
+        The methods the grid runs by default (``--methods``); None: every method built in
+        this version (:data:`rl_demo.bench.methods.METHODS`).
     track_overrides : dict
         Per track, the fields that differ for its runs: ``{"state": {"seeds": ..., "td3":
         {...}}}``; ``td3`` and ``method_options`` are merged into the preset's, the other
@@ -64,6 +67,7 @@ class Preset:
     route_length_m: float | None = None
     method_options: dict = field(default_factory=dict)
     tracks: tuple[str, ...] = ("image",)
+    methods: tuple[str, ...] | None = None
     track_overrides: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -71,7 +75,8 @@ class Preset:
         if unknown or not self.tracks:
             raise ValueError(f"preset {self.name!r}: tracks must be among {TRACKS}, got "
                              f"{unknown or list(self.tracks)}")  # fmt: skip
-        fields = {f.name for f in dataclasses.fields(self)} - {"name", "tracks", "track_overrides"}
+        fields = {f.name for f in dataclasses.fields(self)} - {"name", "tracks", "methods",
+                                                                "track_overrides"}  # fmt: skip
         for track, changes in self.track_overrides.items():
             bad = sorted(set(changes) - fields)
             if bad:
@@ -136,6 +141,10 @@ _LAPTOP_TD3 = {
     "gradient_steps": 1,
 }
 
+#: The methods of the laptop and paper grids: the study's six and ``ours-pbrs``
+#: (``phil-demos``, the demonstrations-in-the-buffer variant, runs when named in ``--methods``).
+_STUDY_METHODS = ("vanilla", "ours", "ours-pbrs", "bc", "phil", "rlhf", "lagrangian")
+
 PRESETS: dict[str, Preset] = {
     "smoke": Preset(
         name="smoke",
@@ -172,6 +181,7 @@ PRESETS: dict[str, Preset] = {
         td3=_LAPTOP_TD3,
         route_length_m=120.0,
         tracks=("image", "state"),
+        methods=_STUDY_METHODS,
         # the state track: TD3 on the state vector, ten seeds (docs/rl-benchmark.md,
         # "The state track"); 10,000 steps, batch 128: vanilla learned braking on both pilot
         # seeds and the left turn on one of two (batch 256 cost 3.7x per gradient step)
@@ -195,6 +205,7 @@ PRESETS: dict[str, Preset] = {
         td3={**_LAPTOP_TD3, "buffer_size": 200_000},
         route_length_m=120.0,
         tracks=("image", "state"),
+        methods=_STUDY_METHODS,
         track_overrides={
             "state": {
                 "td3": {"buffer_size": 1_000_000, "learning_starts": 1_000, "batch_size": 128}

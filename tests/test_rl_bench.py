@@ -184,6 +184,22 @@ def test_preset_method_options_reach_the_builder_and_the_config(tmp_path, monkey
     assert PRESETS["demo"].method_options["rlhf"]["n_clips"] < 200  # RLHF_DEFAULTS' budget
 
 
+def test_the_presets_methods_are_the_grids_default_and_not_part_of_a_run():
+    """laptop and paper run the study's six methods and ours-pbrs (phil-demos only when
+    named); smoke and demo every built method; a run's config holds no grid-level method list,
+    so changing it never invalidates finished runs."""
+    study = ["vanilla", "ours", "ours-pbrs", "bc", "phil", "rlhf", "lagrangian"]
+    for name in ("laptop", "paper"):
+        assert grid.default_methods(PRESETS[name]) == study
+    assert grid.default_methods(PRESETS["demo"]) == bench.available_methods()
+    assert "phil-demos" in bench.available_methods()
+    one = TINY.replace(methods=("vanilla",))
+    assert grid.default_methods(one) == ["vanilla"]
+    config = bench.RunSpec("braking", "vanilla", 0, one).config()
+    assert "methods" not in config["preset"]
+    assert config == bench.RunSpec("braking", "vanilla", 0, TINY).config()
+
+
 def test_bench_resumes_reuses_and_never_mixes(bench_out, trained, monkeypatch):
     out, _ = bench_out
     runs_dir = out / "runs"

@@ -139,6 +139,13 @@ def _run_grid(todo: list[RunSpec], runs_dir: Path, n_jobs: int, scheduler: str |
     return out
 
 
+def default_methods(preset: Preset) -> list[str]:
+    """The methods a grid of ``preset`` runs when ``--methods`` is not given: the preset's
+    ``methods`` that this version builds, or every built method where it names none."""
+    built = available_methods()
+    return built if preset.methods is None else [m for m in preset.methods if m in built]
+
+
 def run_benchmark(
     out: str | Path,
     *,
@@ -186,7 +193,7 @@ def run_benchmark(
         known=have,
         unknown="{what} {value!r} is not available here",
     )
-    methods = _grid_axis(available_methods() if methods is None else methods, "--methods",
+    methods = _grid_axis(default_methods(preset) if methods is None else methods, "--methods",
                          "method", known=list(METHODS))  # fmt: skip
     for name in methods:
         if not METHODS[name].available():

@@ -75,7 +75,8 @@ class RunSpec:
             "seed": self.seed,
             "track": self.track,
             "device": self.device,
-            "preset": asdict(self.preset),
+            # the grid's default methods are not a property of one run (nor in its config)
+            "preset": {k: v for k, v in asdict(self.preset).items() if k != "methods"},
             "policy": TRACK_POLICY_NAMES[self.track],
             "beta": self.beta if method.uses_cog else 0.0,
             "reward_model": self.reward_model if method.uses_cog else None,
