@@ -170,7 +170,7 @@ PRESETS: dict[str, Preset] = {
         },  # fmt: skip
     ),
     # laptop: 7,000 steps with the settings under which vanilla TD3 learned braking from
-    # pixels in the pilots (docs/rl-benchmark.md, "Making the image policy learn braking"):
+    # pixels in the pilots (docs/design-notes.md, "Why the image TD3 settings are what they are"):
     # one gradient step per env step, learning rate 1e-3, exploration noise 0.2, 120-m
     # training routes, the pre-tanh penalty; batch 64 to fit ~3 h on two cores.
     "laptop": Preset(
