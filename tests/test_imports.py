@@ -154,3 +154,15 @@ def test_package_import_graph_is_acyclic(package):
 def test_import_graph_of_all_packages_is_acyclic():
     cycle = find_cycle(import_graph(ROOT))
     assert cycle is None, f"import cycle across packages: {' -> '.join(cycle)}"
+
+
+def test_every_package_folder_is_installed():
+    """pyproject.toml lists its packages by name: a new package folder missing there is left out
+    of a wheel or a non-editable install (the tests, run from the source tree, would not notice)."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+                 ["packages"])  # fmt: skip
+    found = {".".join(p.parent.relative_to(ROOT).parts)
+             for package in PACKAGES for p in (ROOT / package).rglob("__init__.py")}  # fmt: skip
+    assert found - listed == set(), f"add to pyproject.toml's packages: {sorted(found - listed)}"

@@ -599,7 +599,8 @@ def paired() -> dict:
     """One 240 s recording simulated twice from the same generator state, with and without
     the P3 (every other component is identical), both cleaned with the defaults; the fitted
     ICA of the first and the simulator's maps (P3, blink, horizontal and vertical EOG)."""
-    from cogdata.simulate.eeg import _eye_topographies, _head_model, draw_subject, simulate_eeg
+    from cogdata.simulate.eeg import draw_subject, simulate_eeg
+    from cogdata.simulate.eeg.head import _eye_topographies, _head_model
 
     duration_s = 240.0
     rng = np.random.default_rng(SEED + 7)
