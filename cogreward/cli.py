@@ -49,8 +49,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     discard = args.overwrite and args.discard_derivatives
     lost = lost_on_overwrite(args.out) if discard else []
     root = simulate_dataset(
-        args.out, config, n_jobs=args.n_jobs, overwrite=args.overwrite,
-        discard_derivatives=discard, progress=not args.quiet,
+        args.out, config, n_jobs=args.n_jobs, scheduler=args.scheduler,
+        overwrite=args.overwrite, discard_derivatives=discard, progress=not args.quiet,
     )  # fmt: skip
     if lost:
         print(f"discarded {', '.join(lost)} (--discard-derivatives): they described the "
@@ -220,6 +220,12 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     p.add_argument("--n-jobs", type=bounded(int, 1, MAX_JOBS), default=1,
                    help=f"parallel workers (joblib), 1-{MAX_JOBS} (default 1)")  # fmt: skip
+    p.add_argument(
+        "--scheduler", default=None,
+        help="Dask scheduler address (tcp://host:port): participants run as tasks on that "
+        "cluster (same bytes; --n-jobs unused); --out must be on a file system the workers "
+        "share",
+    )  # fmt: skip
     p.add_argument(
         "--overwrite",
         action="store_true",

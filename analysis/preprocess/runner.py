@@ -363,8 +363,11 @@ def _run_joblib(root, jobs, config, n_jobs, report, force, progress) -> list[Out
 
 
 def _run_dask(root, jobs, config, scheduler, report, force, progress) -> list[Outcome]:
+    import uuid
+
     from dask.distributed import Client, as_completed
 
+    token = uuid.uuid4().hex[:8]  # this run's keys: two runs on one scheduler never share results
     with Client(scheduler) as client:
         futures = [
             client.submit(
@@ -375,7 +378,7 @@ def _run_dask(root, jobs, config, scheduler, report, force, progress) -> list[Ou
                 report=report,
                 force=force,
                 pure=False,
-                key=f"cogpipe-{RecordingKey(**j).label.replace(' ', '_')}",
+                key=f"cogpipe-{RecordingKey(**j).label.replace(' ', '_')}-{token}",
             )
             for j in jobs
         ]

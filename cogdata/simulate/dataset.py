@@ -36,8 +36,10 @@ from __future__ import annotations
 import dataclasses
 import datetime as dt
 import logging
+import os
 import shutil
 import time
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -381,7 +383,9 @@ def _simulate_subject(config: SimulationConfig, subject_index: int, work: Path) 
     mne.set_log_level("WARNING")
     participant = draw_participant(config, subject_index)
     subject_eeg = draw_subject(_rng(config.seed, subject_index, 0), params=None)
-    scratch = work / f"sub-{_subject_label(subject_index)}"
+    # a scratch root of this attempt's own (a task rerun by Dask never writes into an earlier
+    # attempt's files); the caller renames the finished subject folder into place
+    scratch = work / f"sub-{_subject_label(subject_index)}.{os.getpid()}-{uuid.uuid4().hex[:8]}"
     truths = {"recording": [], "artifacts": [], "trials": []}
     conditions = {}
     for session_index in range(len(config.session_list())):
@@ -434,6 +438,7 @@ def simulate_dataset(
     config: SimulationConfig | None = None,
     *,
     n_jobs: int = 1,
+    scheduler: str | None = None,
     overwrite: bool = False,
     discard_derivatives: bool = False,
     progress: bool = False,
@@ -448,6 +453,12 @@ def simulate_dataset(
         Parameters (defaults: 2 subjects, seed 0, 360 s recordings, all sessions).
     n_jobs : int
         Participants simulated in parallel (joblib processes).
+    scheduler : str | None
+        Address of a Dask scheduler (``tcp://host:8786``): participants run as tasks on that
+        cluster's workers instead of local processes (``n_jobs`` is then unused), with the
+        same bytes. The workers write into a folder beside ``out``, which must be on a file
+        system they share with this machine. An address where no scheduler answers is refused
+        (:func:`cogdata.scheduler.check_scheduler`) before anything is written.
     overwrite : bool
         Replace ``out`` if it exists (only once the new dataset is complete).
     discard_derivatives : bool
@@ -462,8 +473,6 @@ def simulate_dataset(
     pathlib.Path
         The dataset root.
     """
-    from joblib import Parallel, delayed
-
     config = config or SimulationConfig()
     out = Path(out)
     started = time.perf_counter()
@@ -477,19 +486,24 @@ def simulate_dataset(
 
     check_lost()
     check_disk_space(out, config)
+    if scheduler is not None:
+        from ..scheduler import check_scheduler
+
+        check_scheduler(scheduler)  # before anything is written
     with safe_output(
         out, tool=TOOL, inputs=[], overwrite=overwrite, provenance=SIMULATION_RECORD,
     ) as tmp:  # fmt: skip
         work = tmp / ".work"
-        jobs = (delayed(_simulate_subject)(config, i, work) for i in range(config.n_subjects))
-        results = Parallel(n_jobs=n_jobs, return_as="generator")(jobs)
-        if progress:
-            from tqdm import tqdm
-
-            results = tqdm(results, total=config.n_subjects, desc="simulate", unit="subject")
-        results = list(results)
+        work.mkdir()
+        results = _run_subjects(config, work, n_jobs, scheduler, progress)
         for res in results:
-            shutil.move(res["subject_dir"], tmp / Path(res["subject_dir"]).name)
+            subject_dir = Path(res["subject_dir"])
+            if not subject_dir.is_dir():  # written on a worker's own disk
+                raise ValueError(
+                    f"--scheduler {scheduler}: {subject_dir} was written by a worker but is "
+                    f"not visible here: put --out on a file system shared with the workers"
+                )
+            shutil.move(subject_dir, tmp / subject_dir.name)
         shutil.rmtree(work)
         participants = pd.DataFrame([r["participant"] for r in results])
         write_dataset_files(
@@ -508,6 +522,38 @@ def simulate_dataset(
         check_lost()  # again, last: another tool may have written into it meanwhile
     logger.info("simulated %s in %.1f s", out, time.perf_counter() - started)
     return out
+
+
+def _run_subjects(config: SimulationConfig, work: Path, n_jobs: int, scheduler: str | None,
+                  progress: bool) -> list[dict]:  # fmt: skip
+    """:func:`_simulate_subject` for every participant (joblib processes, or tasks on the Dask
+    cluster at ``scheduler``); the results in participant order."""
+    from tqdm.auto import tqdm
+
+    n = config.n_subjects
+    with tqdm(total=n, desc="simulate", unit="subject", disable=not progress) as bar:
+        if scheduler is None:
+            from joblib import Parallel, delayed
+
+            jobs = (delayed(_simulate_subject)(config, i, work) for i in range(n))
+            results = []
+            for res in Parallel(n_jobs=n_jobs, return_as="generator")(jobs):
+                results.append(res)
+                bar.update()
+            return results
+        from dask.distributed import Client, as_completed
+
+        from ..scheduler import SCHEDULER_TIMEOUT_S
+
+        token = uuid.uuid4().hex[:8]  # this run's keys: another run's tasks are other tasks
+        with Client(scheduler, timeout=SCHEDULER_TIMEOUT_S) as client:
+            futures = [client.submit(_simulate_subject, config, i, work, pure=False,
+                                     key=f"simulate-sub-{_subject_label(i)}-{token}")
+                       for i in range(n)]  # fmt: skip
+            for future in as_completed(futures):
+                future.result()  # a failed participant raises here, at once
+                bar.update()
+            return [f.result() for f in futures]
 
 
 def _ceilings(trials: pd.DataFrame) -> dict:
