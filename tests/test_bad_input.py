@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from hostile import tree_digest
 
 import cogdata
 from cogdata import Dataset, DatasetError
@@ -105,8 +106,8 @@ BREAKERS = [truncate_eeg, sfreq_mismatch, missing_channels, nan_samples, gaze_no
 
 @pytest.mark.parametrize("breaker", BREAKERS, ids=[b.__name__ for b in BREAKERS])
 def test_broken_dataset_is_reported_by_file(breaker, tiny_copy, capsys):
-    before = sorted(p.name for p in tiny_copy.parent.iterdir())
     fname = breaker(tiny_copy)
+    before = tree_digest(tiny_copy.parent)
     problems = cogdata.validate(tiny_copy)
     assert problems, f"{breaker.__name__}: no problem found"
     assert any(fname in str(p.path) for p in problems), [str(p) for p in problems]
@@ -117,8 +118,8 @@ def test_broken_dataset_is_reported_by_file(breaker, tiny_copy, capsys):
     assert code == 1
     assert "Traceback" not in captured.out + captured.err
     assert fname in captured.out
-    # validating writes nothing
-    assert sorted(p.name for p in tiny_copy.parent.iterdir()) == before
+    # validating writes nothing: every path under the dataset's folder and its bytes unchanged
+    assert tree_digest(tiny_copy.parent) == before
 
 
 def test_loader_raises_one_line_errors(tiny_copy):

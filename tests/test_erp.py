@@ -13,6 +13,7 @@ import mne
 import numpy as np
 import pandas as pd
 import pytest
+from hostile import tree_digest
 
 from analysis.erp.epochs import dataset_epochs, drop_counts, lead_boxes, recording_epochs
 from analysis.erp.labels import STUDY_RULE, LabelError, assign_labels
@@ -88,18 +89,32 @@ def test_epochs_carry_the_trial_metadata(cleaned_root, epoched):
     assert counts.loc["total"].sum() == len(trials)
 
 
-def test_bad_annotation_drops_the_trial_as_artifact(cleaned_root):
-    rec = Dataset(cleaned_root).recordings(task="emergencybraking")[0]
+def test_bad_annotation_drops_the_trial_as_artifact(cleaned_root, epoched):
+    """A BAD_ annotation inside a kept trial drops it as "artifact"; inside a looked-away trial
+    the trial stays reported as "gaze" (gaze is checked first); every other trial of the
+    recording keeps its verdict."""
     from analysis.erp.epochs import load_raw
 
+    _, trials = epoched
+    away = trials[trials["drop_reason"] == "gaze"].iloc[0]
+    entities = ["subject", "task", "acq", "run"]
+    same = (trials[entities].astype(str) == away[entities].astype(str)).all(axis=1)
+    before = trials[same].set_index("trial")[["kept", "drop_reason"]]
+    assert before["kept"].any(), before
+    kept = before.index[before["kept"]][0]
+    rec = Dataset(cleaned_root).recording(subject=away["subject"], task=away["task"],
+                                          acq=away["acq"], run=int(away["run"]))  # fmt: skip
     raw = load_raw(rec)
-    events = rec.events()
-    onset = float(events.loc[events["trial_type"] == "brake_onset", "onset"].iloc[2])
-    raw.annotations.append(onset + 0.3, 0.1, "BAD_test")
-    _, trials = recording_epochs(rec, raw=raw)
-    row = trials[np.isclose(trials["onset"], onset)].iloc[0]
-    if row["drop_reason"] != "gaze":  # gaze is checked first
-        assert row["drop_reason"] == "artifact" and not row["kept"]
+    for trial in (kept, away["trial"]):
+        onset = float(trials.loc[same & (trials["trial"] == trial), "onset"].iloc[0])
+        raw.annotations.append(onset + 0.3, 0.1, "BAD_test")
+    _, after = recording_epochs(rec, raw=raw)
+    after = after.set_index("trial")[["kept", "drop_reason"]]
+    assert after.loc[kept].tolist() == [False, "artifact"]
+    assert after.loc[away["trial"]].tolist() == [False, "gaze"]
+    others = before.index.difference([kept, away["trial"]])
+    assert len(others) == len(before) - 2 > 0
+    pd.testing.assert_frame_equal(after.loc[others], before.loc[others], check_dtype=False)
 
 
 def test_recording_without_gaze_keeps_trials_unchecked(cleaned_root, tmp_path):
@@ -135,11 +150,18 @@ def test_unknown_event_is_one_clear_line(cleaned_root, capsys):
 def test_labels_are_balanced_and_agree_with_the_truth(labelled):
     """Balanced mode on the active trials (the default): a 50/50 split (+-1 trial) with the
     threshold reported; the ERP measure correlates with the simulator's true P3 amplitude, and
-    the labels agree with the true class on >= 75 % of the trials (the issue's target).
+    the labels agree with the true class on >= 75 % of the trials (the issue's target) and on
+    at most the scene's Bayes ceiling of the same trials, mean(max(p_high, 1 - p_high)), plus
+    two binomial SEs.
 
-    Measured on this fixture with the 30-source background (seed 11, 112 active trials): 78.6 %
-    agreement, r = 0.53 with the true amplitude, single-trial d' = 1.10 (noise SD 4.0 uV); on
-    the demo (seed 0, 363 trials) 81.8 %. See docs/labels.md.
+    The upper bound is not a theorem for EEG labels (the EEG sees the drawn class, not only the
+    scene), but it is what this simulator's single-trial SNR allows: for equal-variance Gaussian
+    classes, agreement at the bound (0.94 here) needs d' ~3, more than twice the measure's
+    1.27; a labelling that leaks the truth, the median split of the true amplitude, agrees 98 %.
+
+    Measured on this fixture (seed 11, 112 active trials): 80.4 % agreement against a ceiling
+    of 88.0 % (SE 3.1 %), r = 0.58 with the true amplitude, d' = 1.27 (noise SD 4.0 uV); on
+    the demo (seed 0, 271 trials) 80.1 %. See docs/labels.md.
     """
     summary = pd.read_json(out_dir(labelled) / "labels.json", typ="series")
     bal = summary["class_balance"]
@@ -152,8 +174,17 @@ def test_labels_are_balanced_and_agree_with_the_truth(labelled):
     assert agree["measure_vs_true_amplitude"]["r"] > 0
     assert agree["measure_vs_true_amplitude"]["p"] < 0.01, agree
     assert agree["accuracy"] >= 0.75, agree
-    assert agree["balance_ceiling"] >= agree["accuracy"] and agree["measure_dprime"] > 1.0
+    assert agree["measure_dprime"] > 1.0, agree
     table = pd.read_csv(out_dir(labelled) / "labels.tsv", sep="\t", dtype={"subject": str})
+    truth = _truth(labelled)
+    on = table[table["label"].isin(["high", "low"])].astype({"run": str, "acq": str})
+    on = on.merge(truth[[*KEYS, "p_high", "erp_class"]].astype({"run": str}), on=KEYS)
+    assert len(on) == agree["n"]
+    assert (on["label"] == on["erp_class"]).mean() == pytest.approx(agree["accuracy"], abs=1e-4)
+    ceiling = float(np.maximum(on["p_high"], 1 - on["p_high"]).mean())
+    se = np.sqrt(ceiling * (1 - ceiling) / len(on))
+    print(f"scene ceiling of the labelled trials {ceiling:.3f} (SE {se:.3f})")
+    assert agree["accuracy"] <= ceiling + 2 * se, (agree["accuracy"], ceiling, se)
     kept = table[table["kept"]]
     # by default the active (driving) trials are labelled, the passive ones are not
     assert summary["conditions"] == ["active"]
@@ -165,12 +196,13 @@ def test_labels_are_balanced_and_agree_with_the_truth(labelled):
 
 def test_study_rule_labels_every_trial_high(labelled, capsys):
     """The literal rule (Pz, 20-sample moving average, ptp, 1.7 uV): every trial is "high" on
-    single trials with realistic noise; the command says so, exits 1 and writes nothing."""
-    before = (out_dir(labelled) / "labels.tsv").read_bytes()
+    single trials with realistic noise; the command says so, exits 1 and writes nothing (every
+    path of the dataset and its bytes unchanged)."""
+    before = tree_digest(labelled)
     assert main(["labels", str(labelled), "--study-rule", "-q"]) == 1
     err = capsys.readouterr().err
     assert "puts all" in err and "'high'" in err and "--balance" in err
-    assert (out_dir(labelled) / "labels.tsv").read_bytes() == before
+    assert tree_digest(labelled) == before
 
 
 def test_assign_labels_rules():
@@ -388,16 +420,26 @@ def test_erp_cluster_is_significant_with_enough_trials(tmp_path_factory):
 
 
 def test_erp_latency_rt_truth(erp_done):
-    """Pooled single-trial P3 latency vs RT (active trials), through the cleaning pipeline:
-    positive, over exactly the kept active trials (significance: the slow test below, with
-    ~4x the trials; on this fixture r = 0.18, p = 0.06 at n = 115).
+    """P3 latency vs RT (active trials) through the cleaning pipeline, against the simulator.
 
-    The issue asks for the measured r within 0.1 of r_true (the same trials' true latencies).
-    That is not met on this simulator (measured 0.47-0.72 against 0.79-0.93; an oracle filter
-    with the true topography and waveform reaches ~0.68, see analysis.erp.latency): the
-    single-trial latency error is of the order of the true latency spread. The gap is printed
-    and reported in the closing note rather than asserted with a made-up tolerance."""
-    from scipy.stats import pearsonr
+    The simulator couples latency to RT (slope 0.45, jitter 15 ms), which implies r = 0.83 on
+    the kept trials that induced a P3 (``implied_latency_rt_r``: from their RTs, no latency).
+    The single-trial estimates of cleaned trials recover much less: measured pooled r 0.19
+    (p = 0.05, n = 112), 0.34 on the 58 induced trials, 0.09 on the others: the single-trial
+    latency error is of the order of the true latency spread. Asserted:
+
+    * pooled over exactly the kept active trials: r > 0 and at most sqrt(h) * r_implied + 2
+      sampling SDs (h the induced fraction; the bound of ``test_erp_stats``; 0.73 here);
+    * induced trials: r > 2 / sqrt(n) (positive at about p < 0.05; 0.26 here); trials without a
+      P3: |r| < 2 / sqrt(n) (nothing RT-locked but the P3);
+    * RT-binned averages (5 bins per subject), which average the error out: the slope at least
+      half the simulator's on these trials (measured 0.28 against 0.45), with p < 0.01
+      (measured r 0.79, p = 0.0005 over 15 bins).
+
+    Single-trial p < 0.01 and the binned slope within 30 %: the slow test above, with ~4x the
+    trials.
+    """
+    from sim_truth import implied_latency_rt_r
 
     stats = _stats(erp_done)
     lat = stats["latency_rt"]
@@ -405,12 +447,30 @@ def test_erp_latency_rt_truth(erp_done):
         out_dir(erp_done) / "trials.tsv", sep="\t", dtype={"subject": str, "run": str}
     )
     truth = _truth(erp_done)
-    merged = trials[trials["kept"]].merge(truth, on=KEYS)
-    merged = merged[np.isfinite(merged["reaction_time"])]
-    r_true = pearsonr(merged["p3_latency_s_y"], merged["reaction_time"])[0]
-    print(f"latency-RT: measured r {lat['r']:.3f} (n {lat['n']}), true r {r_true:.3f}")
+    merged = trials[trials["kept"]].merge(truth, on=KEYS, suffixes=("", "_true"))
+    merged = merged[np.isfinite(merged["reaction_time"])].reset_index(drop=True)
     assert lat["n"] == len(merged)
-    assert lat["r"] > 0  # p < 0.01 is asserted on the powered dataset (slow test)
+    est, rt = merged["p3_latency_s"].to_numpy(), merged["reaction_time"].to_numpy()
+    induced = (merged["erp_class"] == "high").to_numpy()
+    r_implied = implied_latency_rt_r(erp_done, merged, induced)
+    r_induced = np.corrcoef(est[induced], rt[induced])[0, 1]
+    r_without = np.corrcoef(est[~induced], rt[~induced])[0, 1]
+    bound = np.sqrt(induced.mean()) * implied_latency_rt_r(erp_done, merged)
+    bound += 2 * (1 - bound**2) / np.sqrt(len(merged))
+    x = merged["reaction_time_s"] - merged.groupby("subject")["reaction_time_s"].transform("mean")
+    y = merged["p3_latency_s_true"] - merged.groupby("subject")["p3_latency_s_true"].transform(
+        "mean"
+    )
+    true_slope = float(np.polyfit(x, y, 1)[0])
+    binned = stats["latency_rt_binned"]
+    print(f"latency-RT: pooled r {lat['r']:.3f} (n {lat['n']}, bound {bound:.3f}); induced "
+          f"{r_induced:.3f} (n {induced.sum()}) against {r_implied:.3f} implied; without a P3 "
+          f"{r_without:.3f}; binned slope {binned['slope']:.3f} against {true_slope:.3f}, "
+          f"r {binned['r']:.3f}, p {binned['p']:.2g}")  # fmt: skip
+    assert 0 < lat["r"] <= bound, (lat["r"], bound)
+    assert r_induced > 2 / np.sqrt(induced.sum()), r_induced
+    assert abs(r_without) < 2 / np.sqrt((~induced).sum()), r_without
+    assert binned["slope"] >= 0.5 * true_slope and binned["p"] < 0.01, binned
 
 
 def test_erp_outputs(erp_done, cleaned_root):

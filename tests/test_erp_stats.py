@@ -22,6 +22,7 @@ import mne
 import numpy as np
 import pandas as pd
 import pytest
+from sim_truth import implied_latency_rt_r
 
 from analysis.erp import figures as erp_figures
 from analysis.erp import stats as erp_stats
@@ -195,18 +196,24 @@ def test_latency_rt_binned_recovers_the_slope(epochs, truth):
     assert result["r"] > 0
 
 
-def test_latency_rt_recovers_a_positive_correlation(epochs, truth):
-    """Truth: pooled single-trial latency-RT correlation, positive and significant, and its
-    attenuation explained by the measured single-trial latency error.
+def test_latency_rt_recovers_a_positive_correlation(erp_root, epochs, truth):
+    """Truth: the single-trial latency-RT correlation against the one the simulator's
+    parameters imply (:func:`implied_latency_rt_r`: slope 0.45, jitter 15 ms, these trials'
+    RTs), split by what the simulator injected.
 
     Only about half of the active trials induce a P3 (``docs/simulator.md``); the others carry
-    ~1 uV, whose latency no estimate can see. The pooled r over all active trials (~0.4 here)
-    is therefore far below the r of the true latencies (~0.9), while on the induced trials the
-    estimate correlates ~0.85 with RT. Measured here: r 0.42 against a true r of 0.90. The
-    single-trial latency error (estimate - true latency) has an SD of 54 ms against a true
-    latency SD of 42 ms; that alone attenuates r to ``r_true * sd_true / sqrt(sd_true**2 +
-    sd_error**2)`` = 0.56. The rest is the error's negative covariance with RT: the estimates
-    of trials without a P3 sit near the middle of the window whatever their true latency.
+    ~1 uV, whose latency no estimate can see. Hence three checks:
+
+    * induced trials: r within 0.15 of the implied r (measured 0.82 against 0.92 at n = 48;
+      the sampling SD of r there is ~(1 - r**2) / sqrt(n) = 0.05, and the latency error of
+      a 17 uV P3 in the background EEG attenuates r by ~0.1);
+    * trials without a P3: |r| < 2 / sqrt(n) (measured 0.06 at n = 47): their estimates
+      follow no RT-locked signal, so a latency leaked from the truth or read off another
+      RT-locked deflection fails here;
+    * all active trials: significant, r > 0.3 and at most sqrt(h) * r_implied + 2 sampling
+      SDs, h the induced fraction: if only the induced trials' estimates covary with RT, the
+      covariance is h times theirs while the estimates' variance is at least h times theirs
+      (measured 0.36, bound 0.76).
     """
     result = erp_stats.latency_rt(epochs, n_permutations=N_PERM, seed=0)
     pooled = result["pooled"]
@@ -217,24 +224,26 @@ def test_latency_rt_recovers_a_positive_correlation(epochs, truth):
     lat = erp_stats.peak_latencies(epochs)
     rt = truth["reaction_time"].to_numpy()
     true_lat = truth["p3_latency_s"].to_numpy()
-    # attenuation from the measured error: cov(lat, rt) = cov(true, rt) + cov(err, rt)
+    induced = active & (truth["erp_class"] == "high").to_numpy()
+    without = active & ~induced
+    r_implied = implied_latency_rt_r(erp_root, truth[active], induced[active])
+    r_induced = np.corrcoef(lat[induced], rt[induced])[0, 1]
+    r_without = np.corrcoef(lat[without], rt[without])[0, 1]
+    h = induced.sum() / active.sum()
+    bound = np.sqrt(h) * implied_latency_rt_r(erp_root, truth[active])
+    bound += 2 * (1 - bound**2) / np.sqrt(active.sum())
+    print(f"single-trial latency-RT r: induced {r_induced:.3f} (n {induced.sum()}) against "
+          f"{r_implied:.3f} implied; without a P3 {r_without:.3f} (n {without.sum()}); all "
+          f"{pooled['r']:.3f}, bound {bound:.3f}")  # fmt: skip
+    assert abs(r_induced - r_implied) <= 0.15, (r_induced, r_implied)
+    assert abs(r_without) < 2 / np.sqrt(without.sum()), r_without
+    assert pooled["r"] <= bound, (pooled["r"], bound)
+    # the error regresses towards the window middle: the estimates of trials without a P3 sit
+    # near it whatever their true latency
     err = lat[active] - true_lat[active]
-    predicted = (np.cov(true_lat[active], rt[active])[0, 1] + np.cov(err, rt[active])[0, 1]) / (
-        np.std(lat[active], ddof=1) * np.std(rt[active], ddof=1)
-    )
-    true_r = np.corrcoef(true_lat[active], rt[active])[0, 1]
-    sd_true, sd_err = np.std(true_lat[active], ddof=1), np.std(err, ddof=1)
-    attenuated = true_r * sd_true / np.sqrt(sd_true**2 + sd_err**2)
-    print(f"single-trial latency: r {pooled['r']:.3f}, true r {true_r:.3f}, error SD "
-          f"{1e3 * sd_err:.0f} ms vs true SD {1e3 * sd_true:.0f} ms: attenuation predicts "
-          f"{attenuated:.3f}")  # fmt: skip
-    assert sd_err > 0.8 * sd_true  # the error is of the order of the true spread
-    assert pooled["r"] < attenuated < true_r, (pooled["r"], attenuated, true_r)
-    assert np.cov(err, rt[active])[0, 1] < 0  # the error regresses towards the window middle
-    assert predicted == pytest.approx(pooled["r"], abs=1e-6)
+    assert np.cov(err, rt[active])[0, 1] < 0
     # the estimates track the true latencies of the trials that induced a P3, and the spatial
     # filter + fractional area beats naive peak picking at Pz there (0.85 vs 0.76 with RT)
-    induced = active & (truth["erp_class"] == "high").to_numpy()
     assert np.corrcoef(lat[induced], true_lat[induced])[0, 1] > 0.5
     naive = erp_stats.peak_latencies(
         epochs, channels=("Pz",), spatial_filter="mean", method="peak", lowpass=None

@@ -295,20 +295,18 @@ def test_bench_rl_refuses(case, finished, pair_model, tiny_root, outside, read_o
                "outside": outside, "read_only": read_only, "stack": stack,
                "inputs": [pair_model, tiny_root]}  # fmt: skip
         args = spec.setup(ctx)
-        before = tree_digest(*ctx["inputs"])
-        around = {d: listing(d) for d in (tmp_path, work)}
+        before = tree_digest(tmp_path, *ctx["inputs"])  # every path and its bytes
         t0 = time.perf_counter()
         code, out, err = run_cli(["bench-rl", *args], capsys)
         took = time.perf_counter() - t0
-        after = {d: listing(d) for d in around}  # before a lock of the case is released
+        after = tree_digest(tmp_path, *ctx["inputs"])  # before a lock of the case is released
     assert code == 2, out + err
     assert "Traceback" not in out + err
     lines = error_lines(err)
     assert len(lines) == 1, err
     assert all(name in lines[0] for name in spec.names), lines[0]
     assert ".lock" not in lines[0] and ".partial-" not in lines[0], lines[0]
-    assert tree_digest(*ctx["inputs"]) == before
-    assert after == around
+    assert after == before
     if spec.max_s is not None:
         assert took < spec.max_s, f"took {took:.1f} s"
 

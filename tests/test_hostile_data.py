@@ -37,8 +37,7 @@ class Case:
 
 
 def _assert_refused(capsys, args, *, inputs, around, names, code=2) -> str:
-    before = tree_digest(*inputs)
-    listed = {d: listing(d) for d in around}
+    before = tree_digest(*around, *inputs)  # every path and its bytes, not just names
     rc, out, err = run_cli(args, capsys)
     assert rc == code, out + err
     assert "Traceback" not in out + err
@@ -47,8 +46,7 @@ def _assert_refused(capsys, args, *, inputs, around, names, code=2) -> str:
     for name in names:
         assert name in lines[0], lines[0]
     assert ".lock" not in lines[0] and ".partial" not in lines[0], lines[0]
-    assert tree_digest(*inputs) == before
-    assert {d: listing(d) for d in around} == listed
+    assert tree_digest(*around, *inputs) == before
     return lines[0]
 
 

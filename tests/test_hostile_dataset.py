@@ -211,8 +211,7 @@ DATASET_CASES = {
 def test_validate_and_loader_refuse(case, tiny_copy, outside, capsys):
     spec = DATASET_CASES[case]
     name = spec.breaker(tiny_copy, outside)
-    before = tree_digest(tiny_copy, outside)
-    around = listing(tiny_copy.parent)
+    before = tree_digest(tiny_copy.parent, outside)  # every path and its bytes
     code, out, err = run_cli(["validate", tiny_copy, "--quick", "-q"], capsys)
     assert code == 1, out + err
     assert "Traceback" not in out + err
@@ -223,5 +222,4 @@ def test_validate_and_loader_refuse(case, tiny_copy, outside, capsys):
         with pytest.raises(DatasetError) as info:
             spec.loader(tiny_copy)
         assert name.split("_")[-1] in str(info.value) and "\n" not in str(info.value)
-    assert tree_digest(tiny_copy, outside) == before
-    assert listing(tiny_copy.parent) == around
+    assert tree_digest(tiny_copy.parent, outside) == before

@@ -12,7 +12,7 @@ import json
 import mne
 import numpy as np
 import pytest
-from hostile import error_lines, listing, run_cli, tree_digest
+from hostile import error_lines, run_cli, tree_digest
 
 from analysis.erp.latency import peak_latencies
 
@@ -112,15 +112,13 @@ CASES = {
 def test_erp_and_labels_refuse(case, tiny_copy, capsys):
     args, names = CASES[case]
     command, *options = args
-    before = tree_digest(tiny_copy)
-    around = listing(tiny_copy.parent)
+    before = tree_digest(tiny_copy.parent)  # every path and its bytes, not just names
     code, out, err = run_cli([command, tiny_copy, *options], capsys)
     assert code == 2, out + err
     assert "Traceback" not in out + err
     lines = error_lines(err)
     assert len(lines) == 1 and names in lines[0], err
-    assert tree_digest(tiny_copy) == before
-    assert listing(tiny_copy.parent) == around
+    assert tree_digest(tiny_copy.parent) == before
 
 
 def test_ranges_are_written_as_people_write_them(tmp_path, capsys):

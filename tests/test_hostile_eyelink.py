@@ -275,8 +275,7 @@ def test_import_eyelink_refuses(case, eye_ctx, tmp_path, capsys):
     spec = CASES[case]
     ctx = eye_ctx
     args = spec.setup(ctx)
-    before = tree_digest(*ctx["inputs"])
-    around = {d: listing(d) for d in (tmp_path, ctx["tmp"])}
+    before = tree_digest(tmp_path, *ctx["inputs"])  # every path and its bytes, not just names
     with _deadline(120):
         code, out, err = run_cli(args, capsys)
     assert code == 2, out + err
@@ -287,8 +286,7 @@ def test_import_eyelink_refuses(case, eye_ctx, tmp_path, capsys):
         assert name in lines[0], lines[0]
     for hidden in (".tmp", ".lock", ".partial", "partial-"):
         assert hidden not in lines[0], lines[0]
-    assert tree_digest(*ctx["inputs"]) == before
-    assert {d: listing(d) for d in around} == around
+    assert tree_digest(tmp_path, *ctx["inputs"]) == before
 
 
 # -- handled, not refused ----------------------------------------------------------------------

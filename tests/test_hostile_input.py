@@ -3,9 +3,10 @@ dataset, trusts a sidecar blindly, takes an unbounded number, or leaves a half-w
 
 One parametrised test per command family (`validate` and the loader are in
 test_hostile_dataset.py). Every case asserts the exit code, one line naming the file or the
-option, no traceback, every input byte-identical afterwards (a digest of each input tree before
-and after) and nothing left behind beside the output. Each case failed on the code before
-issue 13 (most exited 0 after destroying or misreading something).
+option, no traceback, and every path under the test's folder (the inputs and what lies beside
+them) unchanged afterwards: a SHA-256 digest of the whole tree before and after, so nothing was
+destroyed, written or left behind. Each case failed on the code before issue 13 (most exited 0
+after destroying or misreading something).
 """
 
 from __future__ import annotations
@@ -146,15 +147,13 @@ def test_export_refuses(case, tiny_copy, labels_copy, read_only, tmp_path, capsy
     ctx = {"root": tiny_copy, "labels": labels_copy, "tmp": work, "read_only": read_only,
            "inputs": [tiny_copy, labels_copy]}  # fmt: skip
     args = spec.setup(ctx)
-    before = tree_digest(*ctx["inputs"])
-    around = {d: listing(d) for d in (tmp_path, work)}
+    before = tree_digest(tmp_path, *ctx["inputs"])  # every path and its bytes, not just names
     code, out, err = run_cli(["export", *args], capsys)
     assert code == spec.code, out + err
     assert "Traceback" not in out + err
     lines = error_lines(err)
     assert len(lines) == 1 and spec.names in lines[0], err
-    assert tree_digest(*ctx["inputs"]) == before
-    assert {d: listing(d) for d in around} == around
+    assert tree_digest(tmp_path, *ctx["inputs"]) == before
 
 
 # -- train-reward ----------------------------------------------------------------------------
@@ -207,15 +206,13 @@ def test_train_reward_refuses(case, pair_export, tiny_copy, read_only, tmp_path,
     ctx = {"export": export, "root": tiny_copy, "tmp": work, "read_only": read_only,
            "inputs": [export]}  # fmt: skip
     args = spec.setup(ctx)
-    before = tree_digest(*ctx["inputs"])
-    around = {d: listing(d) for d in (tmp_path, work)}
+    before = tree_digest(tmp_path, *ctx["inputs"])  # every path and its bytes, not just names
     code, out, err = run_cli(["train-reward", *args], capsys)
     assert code == spec.code, out + err
     assert "Traceback" not in out + err
     lines = error_lines(err)
     assert len(lines) == 1 and spec.names in lines[0], err
-    assert tree_digest(*ctx["inputs"]) == before
-    assert {d: listing(d) for d in around} == around
+    assert tree_digest(tmp_path, *ctx["inputs"]) == before
 
 
 # -- model folders ---------------------------------------------------------------------------
@@ -303,17 +300,24 @@ def test_model_folder_refused(case, pair_model, tmp_path):
     shutil.copytree(pair_model, folder)
     shutil.copytree(pair_model, other)
     edit(folder, other)
-    before = tree_digest(folder, other)
+    before = tree_digest(tmp_path)
     with pytest.raises(CheckpointError) as info:
         load(folder)
     message = str(info.value)
     assert names in message and "\n" not in message, message
-    assert tree_digest(folder, other) == before
+    assert tree_digest(tmp_path) == before
     assert listing(tmp_path) == ["model", "other"]
 
 
-def test_untouched_model_loads(pair_model):
-    """The checks above refuse edits, not the model itself (with and without ONNX)."""
+def test_untouched_model_loads(pair_model, pair_export):
+    """The checks above refuse edits, not the model itself (with and without ONNX): the loaded
+    reward maps the export's stacks to float32 probabilities in [0, 1], the sigmoid of the
+    network's logit on the normalised frames, the same from ONNX (1e-5) and for a stack alone
+    as inside its batch (1e-6: the network is in eval mode)."""
+    import numpy as np
+    import torch
+
+    from cogdata.export import FrameExport
     from rewardmodel import CognitiveReward, load_model
     from rewardmodel.checkpoint import load_onnx
 
@@ -321,7 +325,16 @@ def test_untouched_model_loads(pair_model):
     assert meta["input"]["shape"] == [3, 45, 80]
     load_onnx(pair_model)
     reward = CognitiveReward.load(pair_model)
-    assert reward is not None
+    frames = np.array(FrameExport(pair_export).frames[:16])
+    p = reward(frames)
+    assert p.dtype == np.float32 and p.shape == (16,), (p.dtype, p.shape)
+    assert np.all((p >= 0.0) & (p <= 1.0)), p
+    with torch.inference_mode():
+        logit = model((torch.from_numpy(frames).float() - 127.5) / 127.5)
+    np.testing.assert_allclose(p, torch.sigmoid(logit).reshape(-1).numpy(), atol=1e-6)
+    np.testing.assert_allclose(CognitiveReward.load(pair_model, backend="onnx")(frames), p,
+                               atol=1e-5)  # fmt: skip
+    np.testing.assert_allclose(reward(frames[5]), p[5:6], atol=1e-6)
 
 
 # -- the other commands: simulate, preprocess, erp, labels -----------------------------------
@@ -386,15 +399,13 @@ def test_other_commands_refuse(case, tiny_copy, read_only, tmp_path, capsys):
     ctx = {"root": tiny_copy, "tmp": work, "read_only": read_only, "inputs": [tiny_copy]}
     args = spec.setup(ctx)
     names = spec.names
-    before = tree_digest(*ctx["inputs"])
-    around = {d: listing(d) for d in (tmp_path, work)}
+    before = tree_digest(tmp_path, *ctx["inputs"])  # every path and its bytes, not just names
     code, out, err = run_cli(args, capsys)
     assert code == spec.code, out + err
     assert "Traceback" not in out + err
     lines = error_lines(err)
     assert len(lines) == 1 and names in lines[0], err
-    assert tree_digest(*ctx["inputs"]) == before
-    assert {d: listing(d) for d in around} == around
+    assert tree_digest(tmp_path, *ctx["inputs"]) == before
 
 
 # -- handled, not refused: duplicates are counted, JSON is strict, runs do not collide -------
