@@ -18,6 +18,7 @@ pytest.importorskip("highway_env")
 pytest.importorskip("stable_baselines3")
 
 import torch  # noqa: E402
+from hostile import tree_digest  # noqa: E402
 from rl_tiny import tiny_preset  # noqa: E402
 
 from cogdata.io import umask  # noqa: E402
@@ -193,10 +194,10 @@ def test_replay_refusals(runs, tmp_path, capsys):
     with pytest.raises(ReplayError, match="not a finished run"):
         replay_run(tmp_path)
     # outputs inside the run folder (unless asked), existing files (unless --overwrite)
-    before = sorted(p.name for p in image.iterdir())
+    before = tree_digest(image)
     with pytest.raises(ReplayError, match="inside the run folder"):
         replay_run(image, gif=image / "drive.gif")
-    assert sorted(p.name for p in image.iterdir()) == before
+    assert tree_digest(image) == before
     taken = tmp_path / "taken.csv"
     taken.write_text("mine\n")
     with pytest.raises(ReplayError, match="the file exists"):
