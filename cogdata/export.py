@@ -30,6 +30,7 @@ import numpy as np
 import pandas as pd
 
 from . import io as cio
+from .ceilings import bayes_ceiling, footprint_ceiling
 from .errors import DatasetError
 from .labels_table import (  # noqa: F401 - re-exported: cogdata.export.read_labels
     LABEL_COLUMNS,
@@ -351,6 +352,7 @@ def export_frames(
     simulated = manifest["true_class"] >= 0
     if simulated.any():
         p = manifest.loc[simulated, "p_high"].to_numpy(dtype=float)
+        visible = footprint_ceiling(array[manifest.loc[simulated, "index"].to_numpy()], p)
         meta["simulation"] = {
             "n_labelled_with_truth": int(simulated.sum()),
             "label_agreement_with_true_class": round(
@@ -362,10 +364,17 @@ def export_frames(
                 4,
             ),  # fmt: skip
             "true_high_fraction": round(float(manifest.loc[simulated, "true_class"].mean()), 4),
-            "bayes_ceiling": round(float(np.mean(np.maximum(p, 1.0 - p))), 4),
+            "bayes_ceiling": round(bayes_ceiling(p), 4),
             "bayes_ceiling_definition": "mean(max(p_high, 1 - p_high)) over the labelled stacks: "
-            "the expected accuracy against the true class of the best classifier that sees only "
-            "the scene",
+            "the expected accuracy against the true class of the best classifier that knows each "
+            "trial's p_high (the scene's gap and TTC, and the control mode)",
+            "footprint_ceiling": round(visible["footprint_ceiling"], 4),
+            "n_footprints": visible["n_footprints"],
+            "footprint_shared_fraction": round(visible["shared_fraction"], 4),
+            "footprint_ceiling_definition": "sum over groups of labelled stacks with identical "
+            "vehicle pixels (lead and other vehicles, every frame) of max(sum p_high, "
+            "sum (1 - p_high)), over the stacks: the ceiling of a classifier that sees only the "
+            "vehicles' footprints in the frames (cogdata.ceilings)",
         }
     label_meta = labels.attrs.get("label_rule")
     if label_meta is not None:

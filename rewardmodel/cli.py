@@ -160,8 +160,11 @@ def _train_reward(args: argparse.Namespace) -> int:
         table.to_csv(tmp / "cv.csv", index=False, float_format="%.4f")
         summary.to_csv(tmp / "summary.csv", index=False)
         note = f"{len(data.labels)} labelled stacks of {len(np.unique(data.subjects))} subjects."
-        ceiling = (export.meta.get("simulation") or {}).get("bayes_ceiling")
-        markdown = train.summary_markdown(summary, note=note, bayes_ceiling=ceiling)
+        simulation = export.meta.get("simulation") or {}
+        markdown = train.summary_markdown(
+            summary, note=note, bayes_ceiling=simulation.get("bayes_ceiling"),
+            footprint_ceiling=simulation.get("footprint_ceiling"),
+        )  # fmt: skip
         (tmp / "summary.md").write_text(markdown, encoding="utf-8")
         pd.concat(histories, ignore_index=True).to_csv(tmp / "history.csv", index=False,
                                                         float_format="%.5f")  # fmt: skip

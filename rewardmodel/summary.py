@@ -79,9 +79,10 @@ def summary_table(
 
 def summary_markdown(
     summary: pd.DataFrame, *, shuffled: bool = False, note: str = "",
-    bayes_ceiling: float | None = None,
+    bayes_ceiling: float | None = None, footprint_ceiling: float | None = None,
 ) -> str:  # fmt: skip
-    """The summary table as Markdown, with a caption saying what the columns are."""
+    """The summary table as Markdown, with a caption saying what the columns are and, on
+    simulated data, the two ceilings of the export (:mod:`cogdata.ceilings`)."""
     folds = [c for c in summary.columns if c.startswith("F") and c[1:].isdigit()]
     truth = "mean_true" in summary.columns and summary["mean_true"].notna().any()
     head = ["Model", *folds, "Mean", *(["Vs true class"] if truth else []), "Bal. acc.", "AUC",
@@ -110,9 +111,17 @@ def summary_markdown(
         )
     if bayes_ceiling is not None and np.isfinite(bayes_ceiling):
         caption += (
-            f" Bayes ceiling of a frame-only classifier of the true class on these stacks: "
-            f"{100 * bayes_ceiling:.1f} % (mean(max(p_high, 1 - p_high)))."
+            " Ceilings of the accuracy against the true class on these stacks: "
+            f"{100 * bayes_ceiling:.1f} % for a classifier that knows each trial's p_high "
+            "(the scene's gap, TTC and control mode: mean(max(p_high, 1 - p_high)))"
         )
+        if footprint_ceiling is not None and np.isfinite(footprint_ceiling):
+            caption += (
+                f", {100 * footprint_ceiling:.1f} % for one that sees only the vehicles' "
+                "pixels in the frames (the majority class of each group of stacks with "
+                "identical vehicle footprints)"
+            )
+        caption += "."
     if shuffled:
         caption += " LABELS SHUFFLED within subject (chance-level control)."
     if note:

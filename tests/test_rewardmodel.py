@@ -91,11 +91,47 @@ def test_predictions_and_truth_accuracy(export_dir, trained):
     part = light[light["fold"] == row["fold"]]
     acc = ((part["probability"] >= 0.5).astype(int) == part["true_class"]).mean()
     assert abs(row["accuracy_true"] - acc) < 1e-4
-    ceiling = FrameExport(export_dir).meta["simulation"]["bayes_ceiling"]
+    sim = FrameExport(export_dir).meta["simulation"]
+    caption = (trained / "summary.md").read_text()
     assert (
-        f"Bayes ceiling of a frame-only classifier of the true class on these stacks: "
-        f"{100 * ceiling:.1f} %" in (trained / "summary.md").read_text()
+        f"{100 * sim['bayes_ceiling']:.1f} % for a classifier that knows each trial's p_high"
+        in caption
     )
+    assert (
+        f"{100 * sim['footprint_ceiling']:.1f} % for one that sees only the vehicles' pixels"
+        in caption
+    )
+
+
+def test_footprint_ceiling_groups_stacks_the_vehicles_cannot_tell_apart(export_dir):
+    """The export's footprint ceiling, recomputed independently (pandas groupby over the bytes
+    of each stack's vehicle mask), is the majority-class accuracy within groups of identical
+    vehicle pixels; it is at most the Bayes ceiling, and on a hand-made case exact."""
+    from cogdata.ceilings import footprint_ceiling
+    from cogdata.layout import SEMANTIC_CLASSES
+
+    export = FrameExport(export_dir)
+    sim = export.meta["simulation"]
+    labelled = export.labelled()
+    labelled = labelled[labelled["true_class"] >= 0]
+    frames = np.load(export_dir / "frames.npy", mmap_mode="r")[labelled["index"].to_numpy()]
+    lead, other = SEMANTIC_CLASSES["lead_vehicle"], SEMANTIC_CLASSES["other_vehicle"]
+    mask = (frames == lead).astype(np.uint8) + 2 * (frames == other)
+    table = pd.DataFrame({"key": [m.tobytes() for m in mask],
+                          "p": labelled["p_high"].to_numpy(float)})  # fmt: skip
+    g = table.groupby("key")["p"].agg(["sum", "count"])
+    expected = float(np.maximum(g["sum"], g["count"] - g["sum"]).sum() / len(table))
+    assert sim["footprint_ceiling"] == pytest.approx(expected, abs=1e-4)
+    assert sim["n_footprints"] == len(g)
+    assert 0.5 <= sim["footprint_ceiling"] <= sim["bayes_ceiling"] + 1e-9
+    # hand-made: two stacks alike (p 0.9 and 0.2), two unique (0.7, 0.4): (1.1 + 0.7 + 0.6) / 4
+    stacks = np.zeros((4, 3, 45, 80), np.uint8)
+    stacks[:2, :, 10, 10] = lead
+    stacks[2, :, 20, 20] = lead
+    stacks[1, :, 30:, :] = SEMANTIC_CLASSES["road"]  # other pixels differ: the same footprint
+    got = footprint_ceiling(stacks, np.array([0.9, 0.2, 0.7, 0.4]))
+    assert got["footprint_ceiling"] == pytest.approx(0.6) and got["n_footprints"] == 3
+    assert got["shared_fraction"] == pytest.approx(0.5)
 
 
 def test_training_is_deterministic(export_dir):
