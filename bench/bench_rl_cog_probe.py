@@ -106,6 +106,10 @@ def main(argv=None) -> int:
     p.add_argument("--scenarios", default="braking,leftturn")
     p.add_argument("--out", type=Path, default=ROOT / "docs" / "figures" / "rcog_vs_ttc.png")
     p.add_argument("--csv", type=Path, default=None, help="also write the table here")
+    p.add_argument("--realism", choices=("easy", "study"), default=None,
+                   help="the simulator's realism level for p_high_sim: that of the reward "
+                   "model's dataset (default: easy with --test-model, else the simulator's "
+                   "default)")  # fmt: skip
     args = p.parse_args(argv)
 
     import pandas as pd
@@ -116,7 +120,8 @@ def main(argv=None) -> int:
     folder = args.reward_model or make_test_model(args.test_model)
     reward = CognitiveReward.load(folder, device="cpu")
     scenarios = [s for s in args.scenarios.split(",") if s]
-    table = probe_rcog(reward, scenarios, episodes=args.episodes)
+    realism = args.realism or ("easy" if args.test_model else None)
+    table = probe_rcog(reward, scenarios, episodes=args.episodes, realism=realism)
     if args.csv:
         table.to_csv(args.csv, index=False)
     with pd.option_context("display.width", 160, "display.max_columns", 20):

@@ -45,6 +45,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         seed=args.seed,
         duration_s=args.duration_s,
         sessions=args.sessions,
+        realism=args.realism,
     )
     discard = args.overwrite and args.discard_derivatives
     lost = lost_on_overwrite(args.out) if discard else []
@@ -217,6 +218,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--sessions", default="all",
         help="'all' (the study's five sessions) or 'braking' (the four emergency-braking ones)",
+    )  # fmt: skip
+    p.add_argument(
+        "--realism", choices=("study", "easy"), default="study",
+        help="'study' (default): graded P3s, 10-20 uV background, bad channels of every kind "
+        "(Cz/Pz included), blinks and partial glances in trial windows; 'easy': strong "
+        "bimodal P3s and clean trial windows (the fast tests' level); docs/simulator.md",
     )  # fmt: skip
     p.add_argument("--n-jobs", type=bounded(int, 1, MAX_JOBS), default=1,
                    help=f"parallel workers (joblib), 1-{MAX_JOBS} (default 1)")  # fmt: skip

@@ -31,10 +31,14 @@ COLUMNS = ("scenario", "driver", "episode", "step", "ttc", "gap_m", "crashed", "
            "p_high")  # fmt: skip
 
 
-def simulated_p_high(gap_m, ego_speed_mps, lead_speed_mps) -> np.ndarray:
+def simulated_p_high(
+    gap_m, ego_speed_mps, lead_speed_mps, realism: str | None = None
+) -> np.ndarray:
     """The dataset simulator's P(high ERP) of an active driver's brake onset at this gap and
     closing speed (``cogdata.scene.criticality`` of the gap and the unclipped TTC, then
-    ``cogdata.simulate.dataset.p_high_for_trials``; docs/simulator.md)."""
+    ``cogdata.simulate.dataset.p_high_for_trials``; docs/simulator.md), at the simulator's
+    realism level ``realism`` (None: its default): the level of the dataset the reward model's
+    labels came from."""
     from cogdata.scene import criticality
     from cogdata.simulate.dataset import SimulationConfig, p_high_for_trials
 
@@ -43,7 +47,8 @@ def simulated_p_high(gap_m, ego_speed_mps, lead_speed_mps) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         ttc = np.where(closing > 0, gap / np.where(closing > 0, closing, 1.0), np.nan)
     ttc = np.where(gap <= 0, 0.0, ttc)
-    return p_high_for_trials(criticality(gap, ttc), "active", SimulationConfig())
+    config = SimulationConfig() if realism is None else SimulationConfig(realism=realism)
+    return p_high_for_trials(criticality(gap, ttc), "active", config)
 
 
 def _drivers(scenario: str, names: Sequence[str]) -> dict[str, Callable[[dict], np.ndarray]]:
@@ -68,6 +73,7 @@ def probe_rcog(
     drivers: Sequence[str] = DEFAULT_DRIVERS,
     env_kwargs: Mapping[str, Mapping] | None = None,
     batch_size: int = 256,
+    realism: str | None = None,
 ) -> pd.DataFrame:
     """P(high ERP) of the reward model on every observation of driven episodes.
 
@@ -86,6 +92,9 @@ def probe_rcog(
         Per scenario, keyword arguments of its environment (default: the training map).
     batch_size : int
         Observations per reward-model call.
+    realism : str | None
+        The simulator's realism level for ``p_high_sim`` (:func:`simulated_p_high`; None: its
+        default): that of the dataset the reward model was trained on.
 
     Returns
     -------
@@ -109,7 +118,8 @@ def probe_rcog(
                     gap = float(info.get("gap_m", np.nan))
                     p_sim = np.nan
                     if "lead_speed" in info:
-                        p_sim = float(simulated_p_high(gap, info["speed"], info["lead_speed"]))
+                        p_sim = float(simulated_p_high(gap, info["speed"], info["lead_speed"],
+                                                      realism))  # fmt: skip
                     rows.append((scenario, name, k, step, float(info["ttc"]), gap,
                                  bool(info.get("crashed", False)), p_sim))  # fmt: skip
                     frames.append(obs)

@@ -20,7 +20,7 @@ def sim_root(tmp_path_factory) -> Path:
     from cogdata.simulate import SimulationConfig, simulate_dataset
 
     root = tmp_path_factory.mktemp("sim") / "dataset"
-    simulate_dataset(root, SimulationConfig(n_subjects=2, seed=7, duration_s=90.0))
+    simulate_dataset(root, SimulationConfig(n_subjects=2, seed=7, duration_s=90.0, realism="easy"))
     return root
 
 
@@ -31,7 +31,8 @@ def tiny_root(tmp_path_factory) -> Path:
 
     root = tmp_path_factory.mktemp("tiny") / "dataset"
     simulate_dataset(
-        root, SimulationConfig(n_subjects=1, seed=3, duration_s=30.0, sessions="braking")
+        root,
+        SimulationConfig(n_subjects=1, seed=3, duration_s=30.0, sessions="braking", realism="easy"),
     )
     return root
 
@@ -57,7 +58,9 @@ def cleaned_root(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("cleaned") / "dataset"
     simulate_dataset(
         root,
-        SimulationConfig(n_subjects=3, seed=11, duration_s=120.0, sessions="braking"),
+        SimulationConfig(
+            n_subjects=3, seed=11, duration_s=120.0, sessions="braking", realism="easy"
+        ),
         n_jobs=2,
     )
     outcomes = preprocess_dataset(root, load_config(), n_jobs=2, report=False)
@@ -136,7 +139,8 @@ def pair_root(tmp_path_factory) -> Path:
 
     root = tmp_path_factory.mktemp("hostile-pair") / "dataset"
     simulate_dataset(
-        root, SimulationConfig(n_subjects=2, seed=5, duration_s=30.0, sessions="braking")
+        root,
+        SimulationConfig(n_subjects=2, seed=5, duration_s=30.0, sessions="braking", realism="easy"),
     )
     return root
 

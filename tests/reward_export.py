@@ -11,10 +11,11 @@ from pathlib import Path
 
 import pandas as pd
 
-#: Simulation of the reward model's test dataset, with the simulator's P3 defaults: whether a
+#: Simulation of the reward model's test dataset at the ``easy`` realism level (the tolerances of
+#: the reward-model tests are set for its bimodal P3): whether a
 #: trial induces a P3 follows what the frames show (criticality: the gap and its closing), see
 #: docs/simulator.md. Session fixtures ``reward_root``, ``export_dir``, ``trained`` (conftest).
-REWARD_SIMULATION = dict(n_subjects=5, seed=11, duration_s=75.0, sessions="braking")
+REWARD_SIMULATION = dict(n_subjects=5, seed=11, duration_s=75.0, sessions="braking", realism="easy")
 
 
 def read_trials(root: Path) -> pd.DataFrame:

@@ -169,7 +169,7 @@ def test_p3_model_and_bayes_ceiling(sim_root):
     from cogdata.simulate.dataset import p_high_for_trials
 
     trials = _truth(sim_root, "trials")
-    config = SimulationConfig()
+    config = SimulationConfig(realism="easy")  # sim_root is an easy dataset
     for control, sel in trials.groupby("control"):
         expected = p_high_for_trials(sel["criticality"].to_numpy(), control, config)
         np.testing.assert_allclose(sel["p_high"], expected, atol=2e-3)  # criticality rounded

@@ -378,6 +378,7 @@ def test_erp_cluster_truth(erp_done):
 
 
 @pytest.mark.slow
+@pytest.mark.truth
 def test_erp_cluster_is_significant_with_enough_trials(tmp_path_factory):
     """The issue's truth on a dataset with the power for it: 12 participants x 4 braking
     sessions x 120 s (~450 kept trials per condition), cleaned with the defaults; a cluster
@@ -389,7 +390,8 @@ def test_erp_cluster_is_significant_with_enough_trials(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("powered") / "dataset"
     simulate_dataset(
-        root, SimulationConfig(n_subjects=12, seed=21, duration_s=120.0, sessions="braking"),
+        root, SimulationConfig(n_subjects=12, seed=21, duration_s=120.0, sessions="braking",
+                               realism="easy"),
         n_jobs=2,
     )  # fmt: skip
     outcomes = preprocess_dataset(root, load_config(), n_jobs=2, report=False)

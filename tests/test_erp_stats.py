@@ -98,7 +98,9 @@ def erp_root(tmp_path_factory):
     from cogdata.simulate import SimulationConfig, simulate_dataset
 
     root = tmp_path_factory.mktemp("erp") / "dataset"
-    config = SimulationConfig(n_subjects=3, seed=1, duration_s=120.0, sessions="braking")
+    config = SimulationConfig(
+        n_subjects=3, seed=1, duration_s=120.0, sessions="braking", realism="easy"
+    )
     simulate_dataset(root, config, n_jobs=2)
     return root
 
@@ -346,6 +348,7 @@ def test_figures(stats_and_trials, epochs, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.truth
 def test_spatio_temporal_cluster_test_10000_permutations(epochs):
     result = erp_stats.cluster_test(epochs, spatial=True, n_permutations=10000, seed=0, n_jobs=2)
     assert result["n_permutations"] == 10000

@@ -41,7 +41,8 @@ def pp_root(tmp_path_factory) -> Path:
 
     root = tmp_path_factory.mktemp("pp") / "dataset"
     simulate_dataset(
-        root, SimulationConfig(n_subjects=1, seed=5, duration_s=60.0, sessions="braking")
+        root,
+        SimulationConfig(n_subjects=1, seed=5, duration_s=60.0, sessions="braking", realism="easy"),
     )
     for run in ("night",):  # keep the fixture small: drop the night sessions
         for p in root.glob(f"sub-01/*/*acq-{run}*"):

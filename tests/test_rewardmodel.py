@@ -378,6 +378,7 @@ def test_cli_does_not_import_torch():
 
 
 @pytest.mark.slow
+@pytest.mark.truth
 def test_cli_all_four_models(export_dir, tmp_path):
     out = tmp_path / "all"
     rc = main(["train-reward", str(export_dir), "--out", str(out), "--epochs", "1", "-q",

@@ -119,6 +119,7 @@ def test_actor_loss_adds_0_1_times_the_ttc_mse(filled):
 
 
 @pytest.mark.slow
+@pytest.mark.truth
 def test_ttc_head_learns_the_ttc(filled):
     """150 gradient steps on the TTC loss alone bring the head near the target."""
     model = filled["CogTD3"]

@@ -31,10 +31,11 @@ def _mean_frame(batch: np.ndarray) -> np.ndarray:
 # -- r_cog on the environment's frames (rl_demo.cog_probe) -----------------------------------
 @pytest.fixture(scope="module")
 def braking_probe():
-    """The probe's braking table with the stand-in r_cog (scripted ACC and full throttle)."""
+    """The probe's braking table with the stand-in r_cog (scripted ACC and full throttle);
+    ``p_high_sim`` at the ``easy`` level, that of the tests' reward-model datasets."""
     from rl_demo.cog_probe import probe_rcog
 
-    return probe_rcog(_mean_frame, ["braking"], episodes=2)
+    return probe_rcog(_mean_frame, ["braking"], episodes=2, realism="easy")
 
 
 def test_probe_scores_every_observation_of_the_episodes(braking_probe):
@@ -62,8 +63,9 @@ def test_probe_scores_every_observation_of_the_episodes(braking_probe):
 
 def test_the_simulators_p_high_on_braking_states_is_a_tax_below_20m(braking_probe):
     """Truth of the labels the reward model learns (docs/simulator.md): on the environment's
-    own states the simulator's P(high) of a brake onset is >= 0.93 at every gap <= 20 m and
-    falls as the gap and the TTC grow."""
+    own states the easy simulator's P(high) of a brake onset is >= 0.93 at every gap <= 20 m
+    and falls as the gap and the TTC grow; at the study level it is graded (below 0.93
+    everywhere, still falling with the gap)."""
     from scipy.stats import spearmanr
 
     table = braking_probe
@@ -72,6 +74,10 @@ def test_the_simulators_p_high_on_braking_states_is_a_tax_below_20m(braking_prob
     assert (table.loc[near, "p_high_sim"] >= 0.93).all()
     assert spearmanr(table["p_high_sim"], table["gap_m"]).statistic < -0.8
     assert spearmanr(table["p_high_sim"], table["ttc"]).statistic < 0.0
+    from rl_demo.cog_probe import simulated_p_high
+
+    study = simulated_p_high(table["gap_m"], 10.0, 8.0, realism="study")
+    assert study.max() < 0.93 and spearmanr(study, table["gap_m"]).statistic < -0.8
 
 
 def test_reward_model_p_high_falls_with_the_gap_inside_its_training_range(trained):

@@ -217,6 +217,7 @@ def test_left_turn_bc_and_phil_clone_the_left_turn_sessions(sim_root):
 
 
 @pytest.mark.slow
+@pytest.mark.truth
 def test_bc_beats_a_constant_guess_with_more_demonstrations(sim_root, braking_env):
     """With three 90-s sessions to clone (2,700 transitions), the held-out session's MSE falls
     below a constant guess (measured 0.88 of the variance; a regressor on the true gap and

@@ -47,7 +47,7 @@ def braking_root(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("stages") / "dataset"
     config = SimulationConfig(
-        n_subjects=N_SUBJECTS, seed=SEED, duration_s=DURATION_S, sessions="braking"
+        n_subjects=N_SUBJECTS, seed=SEED, duration_s=DURATION_S, sessions="braking", realism="easy"
     )
     simulate_dataset(root, config, n_jobs=2)
     return root
@@ -696,6 +696,7 @@ def test_ica_removes_the_ocular_maps_and_keeps_the_p3_paired(paired):
 
 
 @pytest.mark.slow
+@pytest.mark.truth
 def test_p3_survives_paired_dataset(tmp_path_factory):
     """As :func:`test_p3_survives_paired`, on whole simulated datasets (1 participant x 4
     braking sessions x 240 s, simulated with and without the P3: about 2.5 minutes).
@@ -703,7 +704,7 @@ def test_p3_survives_paired_dataset(tmp_path_factory):
     from cogdata.simulate import SimulationConfig, simulate_dataset
 
     base = tmp_path_factory.mktemp("paired")
-    common = dict(n_subjects=1, seed=SEED + 1, duration_s=240.0, sessions="braking")
+    common = dict(n_subjects=1, seed=SEED + 1, duration_s=240.0, sessions="braking", realism="easy")
     with_p3 = simulate_dataset(base / "with", SimulationConfig(**common), n_jobs=2)
     without = simulate_dataset(
         base / "without",

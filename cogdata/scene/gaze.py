@@ -15,6 +15,13 @@ Ground truth by construction, per brake trial and window ``[onset - 0.2, onset +
   ``on_lead_margin_px`` (60) throughout the window;
 * no blink, and in looked-away trials no saccade, overlaps the window.
 
+Two parameters, both 0 by default (the ``easy`` realism level), relax this for study-like data
+(the ``study`` level, :mod:`cogdata.simulate.realism`): ``partial_away_fraction`` of the trials
+get a glance away that begins or ends inside the window (the gaze is on the lead for part of
+it: ``gaze_on_lead`` is then True where at least half of the window's valid samples lie inside
+the lead box grown by ``on_lead_margin_px``), and with probability ``trial_blink_probability`` a
+blink is placed inside a trial's window (uniformly, clear of saccades).
+
 "The lead's bounding box" at a gaze sample is that of the frame on display: frame
 ``floor(t * frame_rate)``. The construction leaves enough room that the guarantees also hold
 against the box of the nearest vehicle sample. They are checked before returning.
@@ -39,6 +46,7 @@ import pandas as pd
 
 from ..layout import DISPLAY_SIZE, EVENT_BRAKE_ONSET, FRAME_RATE, GAZE_SFREQ
 from .drive import Drive
+from .gaze_windows import partial_glances, partial_on_lead, window_blinks
 from .render import SemanticRenderer
 
 #: Columns of :attr:`GazeResult.samples`.
@@ -103,6 +111,15 @@ class GazeParams:
     pupil_response_mm, pupil_response_peak_s : float
         Dilation after a brake onset at criticality 0.5 (mm), scaled by ``0.5 + criticality``,
         and its time to peak (s).
+    partial_away_fraction : float
+        Fraction of the brake trials (of those not looked away, rounded) during whose window a
+        glance away begins (the gaze leaves the lead partway) or ends (it returns partway),
+        each with probability 1/2; the glance's edge falls uniformly in the window. 0 (default)
+        for none.
+    trial_blink_probability : float
+        Probability that a blink is placed inside each brake trial's window (onset uniform, the
+        whole blink in the window and clear of saccades); 0 (default) keeps every blink out of
+        the windows.
     """
 
     px_per_deg: float | None = None
@@ -141,6 +158,8 @@ class GazeParams:
     pupil_tau_s: float = 3.0
     pupil_response_mm: float = 0.3
     pupil_response_peak_s: float = 1.0
+    partial_away_fraction: float = 0.0
+    trial_blink_probability: float = 0.0
 
     def __post_init__(self) -> None:
         jitter = self.drift_max_px + self.noise_max_px
@@ -157,8 +176,9 @@ class GazeParams:
                 "away_clearance_px must exceed away_distance_px by sqrt(2) * (drift_max_px + "
                 "noise_max_px + glance_offset_px) for the looked-away guarantee"
             )
-        if not 0 <= self.look_away_fraction <= 1:
-            raise ValueError(f"look_away_fraction must be in [0, 1], got {self.look_away_fraction}")
+        for name in ("look_away_fraction", "partial_away_fraction", "trial_blink_probability"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
 
 
 @dataclass
@@ -384,6 +404,10 @@ def simulate_gaze(
         tl.glancing[j0 - sep : j1 + sep + 1] = True
         on_lead[k] = False
 
+    # 1b. Partly-away trials: a glance that begins or ends inside the window (study-like).
+    partial = partial_glances(rng, p, tl, windows, visible & on_lead, guard, sep, primary,
+                              saccade_samples, fs)  # fmt: skip
+
     # 2. Spontaneous glances, kept out of every trial window.
     j = int(rng.exponential(p.glance_interval_s) * fs)
     while j < n:
@@ -466,6 +490,8 @@ def simulate_gaze(
             busy[j : j + n_b] = True
         j += int((p.blink_min_interval_s
                   + rng.exponential(mean_interval - p.blink_min_interval_s)) * fs)  # fmt: skip
+    if p.trial_blink_probability > 0:  # blinks inside the trial windows (study-like data)
+        blinks = sorted(blinks + window_blinks(rng, p, windows, busy, fs))
     blinking = np.zeros(n, dtype=bool)
     for a, n_b in blinks:
         blinking[a : a + n_b] = True
@@ -494,9 +520,13 @@ def simulate_gaze(
         }
     )
     fixations_df = _fixations(xy, ~(moving | blinking), fix_target, fs)
+    if partial.any():  # on the lead for at least half of the window's valid samples
+        on_lead[partial] = partial_on_lead(xy, frame, lead_box, windows, partial, blinking, p)
     gaze_on_lead = on_lead if braking else np.zeros(n_trials, dtype=bool)
     if braking:
-        _check_guarantees(xy, t, frame, lead_box, windows, visible, on_lead, blinking, p)
+        checked = visible & ~partial
+        _check_guarantees(xy, t, frame, lead_box, windows, checked, on_lead, blinking, p,
+                          blinks_allowed=p.trial_blink_probability > 0)  # fmt: skip
     return GazeResult(
         samples=samples_df, blinks=blinks_df, saccades=saccades_df, fixations=fixations_df,
         gaze_on_lead=np.asarray(gaze_on_lead, dtype=bool), px_per_deg=float(ppd),
@@ -557,15 +587,21 @@ def _fixations(xy: np.ndarray, still: np.ndarray, target: np.ndarray, fs: float)
 
 
 def _check_guarantees(xy, t, frame, lead_box, windows, visible, on_lead, blinking,
-                      p: GazeParams) -> None:  # fmt: skip
-    """Raise if a trial window breaks the on-lead / looked-away construction."""
+                      p: GazeParams, blinks_allowed: bool = False) -> None:  # fmt: skip
+    """Raise if a trial window breaks the on-lead / looked-away construction (the samples of
+    blinks, where ``blinks_allowed``, carry no gaze and are left out)."""
     for k, (lo, hi) in enumerate(windows):
         if not visible[k]:
             continue
         box = lead_box[frame[lo : hi + 1]]
         x, y = xy[lo : hi + 1, 0], xy[lo : hi + 1, 1]
         if blinking[lo : hi + 1].any():
-            raise RuntimeError(f"gaze simulation: a blink overlaps trial {k + 1}'s window")
+            if not blinks_allowed:
+                raise RuntimeError(f"gaze simulation: a blink overlaps trial {k + 1}'s window")
+            seen = ~blinking[lo : hi + 1]
+            box, x, y = box[seen], x[seen], y[seen]
+            if not seen.any():
+                continue
         if on_lead[k]:
             grown = box + np.array([-1, -1, 1, 1]) * p.on_lead_margin_px
             ok = distance_outside_box(x, y, grown).max() == 0

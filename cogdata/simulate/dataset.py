@@ -9,23 +9,9 @@ For each participant and session of the study this drives the scenario
 (P3 amplitude and latency, reaction time, gaze, ERP class per trial) and ``simulation.json``
 (seed and every parameter).
 
-The P3 model (all parameters in :class:`SimulationConfig`; ``docs/simulator.md`` explains it):
-
-* each brake trial is **ERP-inducing** with probability
-  ``p_high = sigmoid((criticality - p_high_criticality_mid) / p_high_criticality_scale)`` for
-  active driving, times ``p_high_passive_factor`` for passive driving. ``criticality`` in
-  [0, 1] is a function of the gap and time-to-collision at brake onset
-  (:func:`cogdata.scene.criticality`), i.e. of what the frames at onset show (the lead
-  vehicle's size and its growth);
-* the true class (``erp_class``) is drawn from ``p_high``: ``high`` (induced) or ``low``;
-* amplitude at Pz (uV, average reference): induced ``N(p3_induced_uv, p3_induced_sd_uv)``
-  (times ``p3_passive_amplitude_factor`` for passive driving), not induced
-  ``N(p3_baseline_uv, p3_baseline_sd_uv)``, clipped at 0;
-* peak latency (s) = ``base + slope * (reaction_time - subject's mean RT) + N(0, sd)``,
-  clipped to a plausible window; passive trials (no response) use the subject's mean RT.
-
-The Bayes ceiling of a frame-only classifier of the true class on the active trials,
-``mean(max(p_high, 1 - p_high))``, is written to ``simulation.json``.
+The P3 model is in :mod:`.p3` (its parameters in :class:`SimulationConfig` and the realism
+level, :mod:`.realism`). The Bayes ceiling of a frame-only classifier of the true class on the
+active trials, ``mean(max(p_high, 1 - p_high))``, is written to ``simulation.json``.
 
 Determinism: every recording draws from its own ``numpy`` generator seeded by
 ``(seed, subject index, session index)``, so the bytes written do not depend on ``n_jobs``.
@@ -62,6 +48,13 @@ from ..provenance import package_versions
 from ..schemas_io import column_descriptions
 from ..writer import RecordingData, update_scans, write_dataset_files, write_recording
 from .overwrite import _refuse_to_discard, check_disk_space, lost_on_overwrite
+from .p3 import (  # noqa: F401 (bayes_ceiling, graded_mean_uv, p_high_for_trials re-exported)
+    bayes_ceiling,
+    graded_mean_uv,
+    p3_for_trials,
+    p_high_for_trials,
+)
+from .realism import DEFAULT_REALISM, Realism, get_realism
 
 logger = logging.getLogger("cogdata")
 
@@ -88,6 +81,12 @@ class SimulationConfig:
     sessions : {"all", "braking"}
         ``all``: the study's five sessions (emergency braking active/passive x day/night, left
         turn active day); ``braking``: the four emergency-braking sessions only.
+    realism : {"study", "easy"} or Realism
+        The realism level (:data:`~cogdata.simulate.realism.REALISM_LEVELS`): the P3 model,
+        the EEG's background and bad channels and the gaze's drift, partial glances and blinks
+        in the trial windows. ``easy`` is the simulator the fast tests were built against;
+        ``study`` (default) is study-like. The P3 fields below left at None take the level's
+        values; a value given overrides it.
     p_high_criticality_mid, p_high_criticality_scale : float
         Criticality at which an active trial induces a P3 with probability 0.5, and the scale of
         the logistic (criticality units; 0.04 is about 1 m of gap). The mid point is the median
@@ -108,30 +107,39 @@ class SimulationConfig:
         Latencies are clipped to this window.
     rt_mean_s, rt_subject_sd_s : float
         Population mean of the subjects' mean reaction times, and its spread.
+
+    The ``p_high_*`` and ``p3_*`` fields are those of the level (None takes them); the graded
+    model's own knobs (``p3_graded_*``, ``p3_subject_sd_uv``, ``p3_trial_sd_uv``) are read from
+    the :class:`~cogdata.simulate.realism.Realism` (pass a modified one to change them).
     """
 
     n_subjects: int = 2
     seed: int = 0
     duration_s: float = 360.0
     sessions: str = "all"
-    p_high_criticality_mid: float = 0.45
-    p_high_criticality_scale: float = 0.04
-    p_high_passive_factor: float = 0.4
-    p3_induced_uv: float = 17.0
-    p3_induced_sd_uv: float = 4.0
-    p3_passive_amplitude_factor: float = 0.7
-    p3_baseline_uv: float = 1.0
-    p3_baseline_sd_uv: float = 1.0
-    p3_latency_base_s: float = 0.38
-    p3_latency_rt_slope: float = 0.45
-    p3_latency_sd_s: float = 0.015
-    p3_latency_range_s: tuple[float, float] = (0.29, 0.52)
+    realism: str | Realism = DEFAULT_REALISM
+    p_high_criticality_mid: float | None = None
+    p_high_criticality_scale: float | None = None
+    p_high_passive_factor: float | None = None
+    p3_induced_uv: float | None = None
+    p3_induced_sd_uv: float | None = None
+    p3_passive_amplitude_factor: float | None = None
+    p3_baseline_uv: float | None = None
+    p3_baseline_sd_uv: float | None = None
+    p3_latency_base_s: float | None = None
+    p3_latency_rt_slope: float | None = None
+    p3_latency_sd_s: float | None = None
+    p3_latency_range_s: tuple[float, float] | None = None
     rt_mean_s: float = 0.55
     rt_subject_sd_s: float = 0.06
     first_date: str = "2025-03-03T09:00:00+00:00"
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        level = get_realism(self.realism)
+        for name, value in level.config_fields().items():
+            if getattr(self, name) is None:
+                setattr(self, name, value)
         if int(self.n_subjects) < 1:
             raise ValueError(f"--subjects must be >= 1, got {self.n_subjects}")
         if not float(self.duration_s) >= 20:
@@ -154,8 +162,14 @@ class SimulationConfig:
             return [s for s in STUDY_SESSIONS if s[0] == "emergencybraking"]
         return list(STUDY_SESSIONS)
 
+    def realism_level(self) -> Realism:
+        """The :class:`~cogdata.simulate.realism.Realism` of this configuration (``easy`` for
+        a configuration pickled before the field existed, which is what it simulated)."""
+        return get_realism(getattr(self, "realism", "easy"))
+
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
+        d["realism"] = self.realism_level().name
         d["p3_latency_range_s"] = list(self.p3_latency_range_s)
         return d
 
@@ -190,57 +204,10 @@ def draw_participant(config: SimulationConfig, index: int) -> dict:
     gap = GapAcceptanceParams()  # drawn last: the traits above keep their values
     participant["_critical_gap_s"] = gap.draw_critical_gap_s(rng)
     participant["_start_accel_mps2"] = float(rng.uniform(*gap.start_accel_range_mps2))
+    level = config.realism_level()
+    if level.p3_model == "graded":  # drawn after all else: the easy level's draws are unchanged
+        participant["_p3_offset_uv"] = float(rng.normal(0.0, level.p3_subject_sd_uv))
     return participant
-
-
-def p_high_for_trials(
-    criticality: np.ndarray, control: str, config: SimulationConfig
-) -> np.ndarray:
-    """Probability that each brake trial induces a P3 (see the module docstring)."""
-    crit = np.asarray(criticality, dtype=float)
-    z = (crit - config.p_high_criticality_mid) / config.p_high_criticality_scale
-    p = 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
-    return p if control == "active" else config.p_high_passive_factor * p
-
-
-def bayes_ceiling(p_high: np.ndarray) -> float:
-    """Expected accuracy of the best classifier that knows ``p_high``: mean(max(p, 1 - p))."""
-    p = np.asarray(p_high, dtype=float)
-    return float(np.mean(np.maximum(p, 1.0 - p))) if p.size else float("nan")
-
-
-def p3_for_trials(
-    trials: pd.DataFrame, control: str, rt_mean_s: float, config: SimulationConfig,
-    rng: np.random.Generator,
-) -> pd.DataFrame:  # fmt: skip
-    """Decide ``p_high``, the ERP class, the P3 amplitude (uV) and latency (s) of each trial."""
-    n = len(trials)
-    p_high = p_high_for_trials(trials["criticality"].to_numpy(dtype=float), control, config)
-    induced = rng.random(n) < p_high
-    factor = 1.0 if control == "active" else config.p3_passive_amplitude_factor
-    amplitude = np.where(
-        induced,
-        factor * rng.normal(config.p3_induced_uv, config.p3_induced_sd_uv, n),
-        rng.normal(config.p3_baseline_uv, config.p3_baseline_sd_uv, n),
-    )
-    amplitude = np.maximum(amplitude, 0.0)
-    rt = trials["reaction_time_s"].to_numpy(dtype=float)
-    rt_eff = np.where(np.isfinite(rt), rt, rt_mean_s)
-    latency = (
-        config.p3_latency_base_s
-        + config.p3_latency_rt_slope * (rt_eff - rt_mean_s)
-        + rng.normal(0, config.p3_latency_sd_s, n)
-    )
-    latency = np.clip(latency, *config.p3_latency_range_s)
-    return pd.DataFrame(
-        {
-            "onset_s": trials["onset_s"].to_numpy(dtype=float),
-            "p_high": np.round(p_high, 4),
-            "erp_class": np.where(induced, "high", "low"),
-            "p3_amplitude_uv": np.round(amplitude, 4),
-            "p3_latency_s": np.round(latency, 4),
-        }
-    )
 
 
 def _events_table(trials: pd.DataFrame, event_type: str) -> pd.DataFrame:
@@ -299,20 +266,22 @@ def simulate_recording(
                 "start_accel_mps2": participant.get("_start_accel_mps2")}  # fmt: skip
     drive = simulate_drive(task, control, lighting, config.duration_s, rng, rt_mean_s=rt_mean,
                            **turn)  # fmt: skip
+    level = config.realism_level()
     renderer = SemanticRenderer()
     frames, frame_times = render_frames(drive, renderer, frame_rate=FRAME_RATE)
-    gaze = simulate_gaze(drive, renderer, rng)
+    gaze = simulate_gaze(drive, renderer, rng, level.gaze_params())
     trials = drive.trials.reset_index(drop=True)
     braking = drive.event_type == EVENT_BRAKE_ONSET
     if braking:
-        p3 = p3_for_trials(trials, control, rt_mean, config, rng)
+        p3 = p3_for_trials(trials, control, rt_mean, config, rng,
+                           participant.get("_p3_offset_uv", 0.0))  # fmt: skip
         erp_events = p3[["onset_s", "p3_amplitude_uv", "p3_latency_s"]]
     else:
         p3 = None
         erp_events = pd.DataFrame(columns=["onset_s", "p3_amplitude_uv", "p3_latency_s"])
     eeg = simulate_eeg(
         duration_s=config.duration_s, erp_events=erp_events, blinks=gaze.blinks,
-        saccades=gaze.saccades, rng=rng, subject=subject_eeg,
+        saccades=gaze.saccades, rng=rng, subject=subject_eeg, params=level.eeg_params(),
     )  # fmt: skip
     info = make_info()
     raw = mne.io.RawArray(eeg.data, info, verbose=False)
@@ -382,7 +351,8 @@ def _simulate_subject(config: SimulationConfig, subject_index: int, work: Path) 
 
     mne.set_log_level("WARNING")
     participant = draw_participant(config, subject_index)
-    subject_eeg = draw_subject(_rng(config.seed, subject_index, 0), params=None)
+    subject_eeg = draw_subject(_rng(config.seed, subject_index, 0),
+                               params=config.realism_level().eeg_params())  # fmt: skip
     # a scratch root of this attempt's own (a task rerun by Dask never writes into an earlier
     # attempt's files); the caller renames the finished subject folder into place
     scratch = work / f"sub-{_subject_label(subject_index)}.{os.getpid()}-{uuid.uuid4().hex[:8]}"
@@ -612,6 +582,7 @@ def _write_truth(root: Path, config: SimulationConfig, results: list[dict]) -> N
             "tool_version": package_versions()["cognitive-reward"],
             "seed": config.seed,
             "parameters": config.to_dict(),
+            "realism": config.realism_level().to_dict(),
             "bayes_ceiling": _ceilings(trials),
             "versions": package_versions(),
             "inputs": [],

@@ -4,7 +4,8 @@ Step 1 of :func:`~cogdata.simulate.eeg.simulate_eeg`: the bad channels are chose
 (:func:`_choose_bad_channels`), so that the artifacts of :mod:`.artifacts` can leave out the
 channels whose signal is replaced and list the bridged copies (:func:`shown_channels`), and
 applied last (:func:`apply_bad_channels`), to the finished signal: flat, noisy (broadband or
-line) or bridged to a neighbour. Their kinds and limits are in :mod:`.params`.
+line) or bridged to a neighbour, and (the ``study`` realism level) moderate, intermittent,
+drifting or pop-heavy. Their kinds and limits are in :mod:`.params`.
 """
 
 from __future__ import annotations
@@ -144,14 +145,108 @@ def apply_bad_channels(
         elif kind == "flat":
             data[ch] = params.flat_noise_uv * rng.standard_normal(n_samples)
             line_amplitude_uv[ch] = 0.0
-        else:  # bridged
+        elif kind == "bridged":
             source = pairs[name]
             noise = rng.standard_normal(n_samples)
             data[ch] = data[idx[source]] + params.bridge_noise_uv * noise
             line_amplitude_uv[ch] = line_amplitude_uv[idx[source]]
             detail = f"bridged:to={source}"
+        else:
+            detail, stretches = _apply_mild_kind(data, ch, kind, rng, params, sfreq, broadband)
+            if stretches:  # intermittent: one row per bad stretch
+                rows += [
+                    dict(type="bad_channel", onset_s=on, duration_s=dur, channels=name,
+                         detail=detail)
+                    for on, dur in stretches
+                ]  # fmt: skip
+                continue
         rows.append(
             dict(type="bad_channel", onset_s=0.0, duration_s=float(duration_s), channels=name,
                  detail=detail)
         )  # fmt: skip
     return line_amplitude_uv, rows
+
+
+def _apply_mild_kind(
+    data: np.ndarray,
+    ch: int,
+    kind: str,
+    rng: np.random.Generator,
+    params: EEGParams,
+    sfreq: float,
+    broadband,
+) -> tuple[str, list[tuple[float, float]]]:
+    """Make channel ``ch`` of ``data`` (uV) ``moderate``, ``intermittent``, ``drifting`` or
+    ``pop_heavy`` in place.
+
+    Returns
+    -------
+    detail : str
+        The ``detail`` of its ``bad_channel`` row(s).
+    stretches : list of (float, float)
+        For ``intermittent``: onset and duration (s) of each bad stretch (one row each);
+        empty for the kinds that last the whole recording.
+    """
+    n_samples = data.shape[1]
+    own_rms = float(np.std(data[ch]))
+    if kind == "moderate":
+        factor = float(rng.uniform(*params.moderate_factor))
+        noise = _colored_noise(rng, 1, n_samples, sfreq, broadband)[0]
+        data[ch] += np.sqrt(factor**2 - 1.0) * own_rms * noise
+        return f"moderate:factor={factor:.2f}", []
+    if kind == "intermittent":
+        factor = float(rng.uniform(*params.noisy_factor))
+        duration_s = n_samples / sfreq
+        target = float(rng.uniform(*params.intermittent_fraction)) * duration_s
+        noise = _colored_noise(rng, 1, n_samples, sfreq, broadband)[0]
+        gate = np.zeros(n_samples)
+        ramp = max(int(0.2 * sfreq), 1)
+        stretches: list[tuple[float, float]] = []
+        covered = 0.0
+        while covered < target:
+            seg = min(float(rng.uniform(*params.intermittent_segment_s)), duration_s)
+            onset = float(rng.uniform(0.0, max(duration_s - seg, 0.0)))
+            start, stop = (
+                int(round(onset * sfreq)),
+                min(int(round((onset + seg) * sfreq)), n_samples),
+            )
+            if stop - start < 2 or gate[start:stop].any():
+                covered += seg  # an overlapping draw still counts: the loop always ends
+                continue
+            window = np.ones(stop - start)
+            r = min(ramp, (stop - start) // 2)
+            if r:
+                window[:r] = np.linspace(0.0, 1.0, r)
+                window[-r:] = np.linspace(1.0, 0.0, r)
+            gate[start:stop] = window
+            stretches.append((start / sfreq, (stop - start) / sfreq))
+            covered += seg
+        data[ch] += factor * own_rms * gate * noise
+        return f"intermittent:factor={factor:.2f}", sorted(stretches)
+    if kind == "drifting":
+        rms = float(rng.uniform(*params.drifting_rms_uv))
+        fmax = params.drift_max_hz
+
+        def drift_spectrum(f: np.ndarray) -> np.ndarray:
+            taper = np.clip((fmax - f) / (0.5 * fmax), 0.0, 1.0)
+            with np.errstate(divide="ignore"):
+                return np.where(f > 0, taper / np.maximum(f, 1e-12), 0.0)
+
+        data[ch] += rms * _colored_noise(rng, 1, n_samples, sfreq, drift_spectrum)[0]
+        return f"drifting:rms_uv={rms:.1f}", []
+    if kind == "pop_heavy":
+        rate = float(rng.uniform(*params.pop_heavy_rate_per_min))
+        duration_s = n_samples / sfreq
+        n_pops = int(rng.poisson(rate * duration_s / 60.0))
+        t = np.arange(n_samples) / sfreq
+        for _ in range(n_pops):
+            onset = float(rng.uniform(0.0, duration_s))
+            amp = float(rng.uniform(*params.pop_amplitude_uv)) * (
+                1.0 if rng.random() < 0.5 else -1.0
+            )
+            tau = float(rng.uniform(*params.pop_decay_s))
+            start = int(np.ceil(onset * sfreq - 1e-9))
+            stop = min(int(np.floor((onset + 7.0 * tau) * sfreq + 1e-9)) + 1, n_samples)
+            data[ch, start:stop] += amp * np.exp(-(t[start:stop] - onset) / tau)
+        return f"pop_heavy:rate_per_min={rate:.1f},n_pops={n_pops}", []
+    raise ValueError(f"unknown bad-channel kind {kind!r}")

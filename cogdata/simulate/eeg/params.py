@@ -15,8 +15,14 @@ from cogdata.layout import EEG_CHANNELS, LINE_FREQ
 #: Channels that are never made bad: the blink/EOG channels (so that detectors' false positives
 #: on them can be checked) and the P3 channels.
 PROTECTED_CHANNELS = ("Fp1", "Fp2", "F7", "F8", "Cz", "Pz", "CPz")
-#: Kinds of bad channel the simulator injects (values of ``EEGResult.bad_channels``).
-BAD_CHANNEL_KINDS = ("flat", "noisy", "bridged")
+#: Kinds of bad channel the simulator injects (values of ``EEGResult.bad_channels``): the
+#: extreme ones (flat, noisy 5-10x, bridged) and the milder or passing faults of the ``study``
+#: realism level (moderate 2-3x, intermittent, drifting, pop-heavy).
+BAD_CHANNEL_KINDS = (
+    "flat", "noisy", "bridged", "moderate", "intermittent", "drifting", "pop_heavy",
+)  # fmt: skip
+#: The kinds drawn by default (:class:`EEGParams`).
+DEFAULT_BAD_CHANNEL_KINDS = ("flat", "noisy", "bridged")
 #: Values of the ``type`` column of ``EEGResult.artifacts``.
 ARTIFACT_TYPES = ("blink", "saccade", "muscle", "pop", "bad_channel")
 #: Channels on which muscle bursts are centred (temporalis / masseter sites).
@@ -166,6 +172,20 @@ class EEGParams:
         (1/f, 1 Hz to 0.45 * sfreq) noise.
     bridge_noise_uv : float
         RMS (uV) of the noise that distinguishes a bridged channel from its neighbour.
+    moderate_factor : tuple of float
+        A ``moderate`` channel's RMS relative to its own clean RMS (2-3x): broadband 1/f extra
+        noise of ``sqrt(factor**2 - 1)`` times the clean RMS.
+    intermittent_fraction : tuple of float
+        Fraction of the recording an ``intermittent`` channel is bad for (0.1-0.4).
+    intermittent_segment_s : tuple of float
+        Duration (s) of each bad stretch of an ``intermittent`` channel; during a stretch it
+        carries broadband extra noise of ``noisy_factor`` times its clean RMS (0.2 s ramps).
+    drifting_rms_uv : tuple of float
+        RMS (uV) of the extra slow drift of a ``drifting`` channel (1/f**2 below
+        ``drift_max_hz``; 30-100 uV, a drying or moving electrode).
+    pop_heavy_rate_per_min : tuple of float
+        Pop rate (1/min) of a ``pop_heavy`` channel (10-30), pops as ``pop_amplitude_uv`` and
+        ``pop_decay_s``.
     """
 
     background_rms_uv: tuple[float, float] = (6.0, 12.0)
@@ -216,12 +236,17 @@ class EEGParams:
     sensor_noise_uv: float = 0.5
     electrode_noise_uv: float = 1.5
     n_bad_channels: tuple[int, int] = (1, 3)
-    bad_channel_kinds: tuple[str, ...] = BAD_CHANNEL_KINDS
+    bad_channel_kinds: tuple[str, ...] = DEFAULT_BAD_CHANNEL_KINDS
     protected_channels: tuple[str, ...] = PROTECTED_CHANNELS
     flat_noise_uv: float = 0.1
     noisy_factor: tuple[float, float] = (5.0, 10.0)
     noisy_line_fraction: float = 0.3
     bridge_noise_uv: float = 0.2
+    moderate_factor: tuple[float, float] = (2.0, 3.0)
+    intermittent_fraction: tuple[float, float] = (0.1, 0.4)
+    intermittent_segment_s: tuple[float, float] = (2.0, 8.0)
+    drifting_rms_uv: tuple[float, float] = (30.0, 100.0)
+    pop_heavy_rate_per_min: tuple[float, float] = (10.0, 30.0)
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():

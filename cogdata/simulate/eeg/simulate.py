@@ -68,7 +68,7 @@ class EEGResult:
     ch_names : tuple of str
         Channel names (``cogdata.layout.EEG_CHANNELS``).
     bad_channels : dict of str to str
-        Each bad channel and its kind (``"flat"``, ``"noisy"`` or ``"bridged"``).
+        Each bad channel and its kind (one of ``BAD_CHANNEL_KINDS``).
     bridged_pairs : dict of str to str
         For each bridged channel, the good neighbour it copies. A bridge detector sees both as
         bridged; the truth names the copy as the bad one.
@@ -160,7 +160,11 @@ def simulate_eeg(
        broadband with a 1/f power spectrum from 1 Hz to 0.45 sfreq, or, with probability
        ``noisy_line_fraction``, a line-frequency sinusoid in phase with the channel's line
        noise) or ``bridged`` (copy of the nearest channel that is neither bad nor protected,
-       plus ``bridge_noise_uv`` = 0.2 uV white noise). Applied last, to the finished signal.
+       plus ``bridge_noise_uv`` = 0.2 uV white noise); the kinds of the ``study`` realism
+       level (:mod:`cogdata.simulate.realism`, which also empties ``protected_channels``) add
+       ``moderate`` (2-3x the channel's RMS), ``intermittent`` (noisy 5-10x for stretches,
+       one ``bad_channel`` row per stretch), ``drifting`` (30-100 uV of slow drift) and
+       ``pop_heavy`` (10-30 pops/min). Applied last, to the finished signal.
     2. **Background**: ``background_n_sources`` (30) fixed dipoles of the subject, at positions
        drawn from an 18 mm grid in the cortical shell of a three-layer sphere head model
        fitted to the montage (MNE forward model), oriented radially with 30 degrees of
