@@ -24,7 +24,7 @@ export MPLBACKEND := Agg
 export SDL_VIDEODRIVER := offscreen
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: install realdata node test test-all demo demo-full bench lint clean help
+.PHONY: install realdata node test test-truth test-all demo demo-full bench lint clean help
 
 help:
 	@echo "make demo      create .venv, install, simulate, clean, ERP statistics + figures, labels,"
@@ -36,6 +36,7 @@ help:
 	@echo "               to end: ResNet-18 on a CPU dominates it; see docs/labels.md)"
 	@echo "make realdata  fetch the real EEG test recordings into .realdata/ (make install does)"
 	@echo "make test      create .venv if needed, run the test suite (without slow tests)"
+	@echo "make test-truth the truth suite: slow ground-truth tests and the real-data tests"
 	@echo "make test-all  the whole suite, slow tests included"
 	@echo "make bench     run the benchmarks in bench/"
 	@echo "make lint      ruff"
@@ -59,9 +60,16 @@ node_modules/.installed: package.json package-lock.json
 
 node: node_modules/.installed
 
-test: $(STAMP) node
+# realdata: the real EEG recordings are fetched first (offline it says so in one line, and the
+# tests that need them skip)
+test: $(STAMP) node realdata
 	@$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "pytest collected no tests"; exit 0; fi; exit $$rc
+
+# the truth suite: the slow tests that check recovered ground truth through the real pipeline
+# (marker `truth`) and the real-data tests; .ci/run runs it after `make test`
+test-truth: $(STAMP) node realdata
+	$(BIN)/python -m pytest -m truth $(PYTEST_ARGS)
 
 test-all: $(STAMP) node
 	$(BIN)/python -m pytest $(PYTEST_ARGS)

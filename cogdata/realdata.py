@@ -446,8 +446,8 @@ def _main(argv: list[str] | None = None) -> int:
             folder = fetch(rec, base)
         except (ConnectionError, subprocess.TimeoutExpired, OSError) as exc:
             print(
-                f"{rec.name}: real data not fetched ({exc}); the tests that need it will "
-                "skip. Run make realdata when the registry can be reached.",
+                f"{rec.name}: real data not fetched ({exc}); the tests of tests/test_realdata.py "
+                "that read it will skip. Run make realdata when the registry can be reached.",
                 file=sys.stderr,
             )
             continue

@@ -38,6 +38,9 @@ import pytest
 
 from cogdata import realdata
 
+#: the real-data tests belong to the truth suite too (make test-truth)
+pytestmark = pytest.mark.truth
+
 REPO = Path(__file__).resolve().parent.parent
 TRUE_BADS = {"EEG 053"}
 N_EEG = 60
