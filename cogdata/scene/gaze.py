@@ -46,7 +46,12 @@ import pandas as pd
 
 from ..layout import DISPLAY_SIZE, EVENT_BRAKE_ONSET, FRAME_RATE, GAZE_SFREQ
 from .drive import Drive
-from .gaze_windows import partial_glances, partial_on_lead, window_blinks
+from .gaze_windows import (
+    distance_outside_box,
+    partial_glances,
+    partial_on_lead,
+    window_blinks,
+)
 from .render import SemanticRenderer
 
 #: Columns of :attr:`GazeResult.samples`.
@@ -250,13 +255,6 @@ def lead_display_bboxes(
 def _vehicle_sfreq(drive: Drive) -> float:
     t = drive.vehicle["time_s"].to_numpy()
     return 1.0 / float(t[1] - t[0])
-
-
-def distance_outside_box(x: np.ndarray, y: np.ndarray, box: np.ndarray) -> np.ndarray:
-    """Euclidean distance (pixels) from points to boxes ``(x0, y0, x1, y1)``; 0 inside."""
-    dx = np.maximum(np.maximum(box[..., 0] - x, x - box[..., 2]), 0.0)
-    dy = np.maximum(np.maximum(box[..., 1] - y, y - box[..., 3]), 0.0)
-    return np.hypot(dx, dy)
 
 
 def _far_point_display(drive: Drive, renderer: SemanticRenderer, times_s: np.ndarray,

@@ -24,6 +24,13 @@ if TYPE_CHECKING:
     from .gaze import GazeParams, _Timeline
 
 
+def distance_outside_box(x: np.ndarray, y: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """Euclidean distance (pixels) from points to boxes ``(x0, y0, x1, y1)``; 0 inside."""
+    dx = np.maximum(np.maximum(box[..., 0] - x, x - box[..., 2]), 0.0)
+    dy = np.maximum(np.maximum(box[..., 1] - y, y - box[..., 3]), 0.0)
+    return np.hypot(dx, dy)
+
+
 def partial_glances(
     rng: np.random.Generator,
     p: GazeParams,
@@ -142,7 +149,6 @@ def partial_on_lead(
 ) -> np.ndarray:
     """``gaze_on_lead`` of the partly-away trials: at least half of the window's valid samples
     inside the lead box (of the frame on display) grown by ``p.on_lead_margin_px``."""
-    from .gaze import distance_outside_box
 
     out = []
     for k in np.flatnonzero(partial):

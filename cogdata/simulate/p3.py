@@ -34,6 +34,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
+from ..ceilings import bayes_ceiling  # noqa: F401 - re-exported (cogdata.simulate.dataset)
+
 if TYPE_CHECKING:
     from .dataset import SimulationConfig
 
@@ -72,12 +74,6 @@ def graded_mean_uv(criticality: np.ndarray, control: str, config: SimulationConf
     z = (crit - config.p_high_criticality_mid) / config.p_high_criticality_scale
     mu = level.p3_graded_floor_uv + level.p3_graded_range_uv / (1.0 + np.exp(-np.clip(z, -50, 50)))
     return mu if control == "active" else config.p3_passive_amplitude_factor * mu
-
-
-def bayes_ceiling(p_high: np.ndarray) -> float:
-    """Expected accuracy of the best classifier that knows ``p_high``: mean(max(p, 1 - p))."""
-    p = np.asarray(p_high, dtype=float)
-    return float(np.mean(np.maximum(p, 1.0 - p))) if p.size else float("nan")
 
 
 def p3_for_trials(
