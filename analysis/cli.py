@@ -1,4 +1,4 @@
-"""The ``erp``, ``labels`` and ``export`` subcommands of ``cogreward``."""
+"""The ``erp``, ``labels``, ``export`` and ``power`` subcommands of ``cogreward``."""
 
 from __future__ import annotations
 
@@ -248,7 +248,7 @@ def _cmd_erp(args: argparse.Namespace) -> int:
 
 
 def add_parsers(sub) -> None:
-    """Register ``erp``, ``labels`` and ``export`` on the ``cogreward`` subparsers."""
+    """Register ``erp``, ``labels``, ``export`` and ``power`` on the ``cogreward`` subparsers."""
     p = sub.add_parser(
         "erp",
         help="ERPs, cluster permutation tests, latency vs RT, figures (derivatives/erp)",
@@ -424,3 +424,103 @@ def add_parsers(sub) -> None:
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_export)
+    _add_power_parser(sub)
+
+
+def _subject_counts(text: str) -> list[int]:
+    """``--subjects 10,20,40``: numbers of subjects, each 1-500, each once."""
+    from .power import MAX_SUBJECTS
+
+    try:
+        values = [int(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected numbers like 10,20,40") from None
+    if not values or not all(1 <= v <= MAX_SUBJECTS for v in values):
+        raise argparse.ArgumentTypeError(f"{text!r}: give subject counts in 1-{MAX_SUBJECTS}")
+    if len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"{text!r}: give each number of subjects once")
+    return values
+
+
+def _cmd_power(args: argparse.Namespace) -> int:
+    from .power import PowerSettings, parse_effects, run_power
+    from .power_summary import summary_paragraph
+
+    settings = PowerSettings(
+        duration_s=args.duration_s, realism=args.realism, effects=parse_effects(args.effect),
+        n_permutations=args.n_permutations, seed=args.seed,
+        model_accuracy=args.model_accuracy, model_epochs=args.model_epochs,
+    )  # fmt: skip
+    table = run_power(
+        args.out, args.subjects, n_sim=args.n_sim, settings=settings, n_jobs=args.n_jobs,
+        scheduler=args.scheduler, overwrite=args.overwrite, progress=not args.quiet,
+    )  # fmt: skip
+    if not table.empty:
+        print((args.out / "power.md").read_text(), end="")
+    print(summary_paragraph(table, args.out))
+    return 0
+
+
+def _add_power_parser(sub) -> None:
+    from .power import MAX_JOBS, MAX_SIMULATIONS, MAX_SUBJECTS
+
+    p = sub.add_parser(
+        "power",
+        help="power analysis: repeated simulated studies, the chance of detecting the effects "
+        "at N subjects",
+        description="For each number of subjects and each of --n-sim simulations: simulate a "
+        "braking-only study (4 sessions per subject) into a scratch folder inside OUT, clean "
+        "it with the default preprocessing, run the study's tests (the trial-level and the "
+        "paired cluster permutation tests of active vs passive, read at Pz over 300-500 ms, "
+        "and the latency-RT correlation), label the active trials with the default rule of "
+        "`cogreward labels` and compare the labels with the simulator's true class (and, with "
+        "--model-accuracy, cross-validate the light reward model on the exported frames); "
+        "then remove the scratch folder. Reads nothing but the simulator's defaults. Writes "
+        "OUT/runs/n{N}-sim{I}.json (one per study, as it finishes), OUT/power_runs.csv (all "
+        "of them), OUT/power.csv and OUT/power.md (per number of subjects: the power of each "
+        "test with its 95 % Clopper-Pearson interval, the labels' and the model's mean "
+        "accuracy against the truth with a 95 % t interval, the mean Bayes ceiling), "
+        "OUT/power.png and OUT/provenance.json. A killed run resumes where it stopped (same "
+        "OUT, same configuration); OUT holding another configuration is refused unless "
+        "--overwrite. Study (N, I) is seeded with SeedSequence([SEED, N, I]) (docs/power.md).",
+    )
+    p.add_argument("--subjects", type=_subject_counts, required=True,
+                   help=f"numbers of subjects per study, comma-separated, each 1-{MAX_SUBJECTS}, "
+                   "e.g. 10,20,40")  # fmt: skip
+    p.add_argument("--out", type=Path, required=True,
+                   help="output folder: new, empty, or a power output to resume")  # fmt: skip
+    p.add_argument("--n-sim", type=bounded(int, 1, MAX_SIMULATIONS), default=50,
+                   help=f"simulated studies per number of subjects, 1-{MAX_SIMULATIONS} "
+                   "(default 50)")  # fmt: skip
+    p.add_argument("--realism", default=None, metavar="LEVEL",
+                   help="simulator realism level, easy or study, where the simulator has "
+                   "levels (default: the simulator's default level)")  # fmt: skip
+    p.add_argument("--effect", action="append", default=None, metavar="NAME=VALUE",
+                   help="override a simulator knob, e.g. p3_graded_range_uv=8 (study level) "
+                   "or p3_induced_uv=12 (easy level), p3_latency_rt_slope=0.05; repeat or "
+                   "comma-separate for several; any float "
+                   "field of SimulationConfig or of the realism level (an unknown name lists "
+                   "known ones); recorded in provenance.json (default: none)")  # fmt: skip
+    p.add_argument("--duration-s", type=bounded(float, 20, 3600), default=360.0,
+                   help="seconds per session, 20-3600 (default 360, the study's)")  # fmt: skip
+    p.add_argument("--n-permutations", type=bounded(int, 100, 100_000), default=1000,
+                   help="permutations per test, 100-100000 (default 1000)")  # fmt: skip
+    p.add_argument("--seed", type=bounded(int, 0, 2**32 - 1), default=0,
+                   help="master seed, 0-4294967295 (default 0)")  # fmt: skip
+    p.add_argument("--model-accuracy", action="store_true",
+                   help="also export the labelled frames and cross-validate the light reward "
+                   "model (needs torch; costly, default off)")  # fmt: skip
+    p.add_argument("--model-epochs", type=bounded(int, 1, 1000), default=8,
+                   help="epochs per fold of the light model with --model-accuracy, 1-1000 "
+                   "(default 8)")  # fmt: skip
+    p.add_argument("--n-jobs", type=bounded(int, 1, MAX_JOBS), default=1,
+                   help=f"studies at once (joblib), 1-{MAX_JOBS} (default 1)")  # fmt: skip
+    p.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="Dask scheduler address (tcp://host:port): run the studies on that "
+                   "cluster instead (checked before anything is written; OUT on a file system "
+                   "the workers share is not needed, their scratch is their own)")  # fmt: skip
+    p.add_argument("--overwrite", action="store_true",
+                   help="discard the runs of another configuration in OUT (a previous power "
+                   "output only) and start again")  # fmt: skip
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_power)
