@@ -58,32 +58,35 @@ class AscLayout:
         return self.rate > 1000.0 and bool(np.all(self.times_ms == np.round(self.times_ms)))
 
 
-def _open_regular(path: Path):
-    """``path`` opened for reading, refused unless it is a regular file (never blocks)."""
+def _open_regular(path: Path, hint: str = "the EyeLink .asc export (edf2asc)"):
+    """``path`` opened for reading, refused unless it is a regular file (never blocks).
+
+    ``hint`` names what to pass instead, in the refusal.
+    """
     try:
         info = os.stat(path)
     except FileNotFoundError:
-        raise DatasetError(path, "not found: pass the EyeLink .asc export (edf2asc)") from None
+        raise DatasetError(path, f"not found: pass {hint}") from None
     except OSError as exc:
-        raise DatasetError(path, f"cannot be read ({exc.strerror}): pass the .asc export") from None
+        raise DatasetError(path, f"cannot be read ({exc.strerror}): pass {hint}") from None
     if not stat.S_ISREG(info.st_mode):
         mode = info.st_mode
         kind = ("a folder" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode)
                 else "a socket" if stat.S_ISSOCK(mode) else "a device")  # fmt: skip
         link = f", a link to {os.path.realpath(path)}" if path.is_symlink() else ""
         raise DatasetError(
-            path, f"is not a regular file ({kind}{link}): pass the EyeLink .asc export itself "
-            "(edf2asc writes one per recording)",
+            path, f"is not a regular file ({kind}{link}): pass {hint} itself (the tracker "
+            "writes one per recording)",
         )  # fmt: skip
     if info.st_size == 0:
-        raise DatasetError(path, "is empty: export the recording again with edf2asc")
+        raise DatasetError(path, f"is empty: pass {hint}, copied or exported again")
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     except OSError as exc:
-        raise DatasetError(path, f"cannot be read ({exc.strerror}): pass the .asc export") from None
+        raise DatasetError(path, f"cannot be read ({exc.strerror}): pass {hint}") from None
     if not stat.S_ISREG(os.fstat(fd).st_mode):  # replaced since the stat above
         os.close(fd)
-        raise DatasetError(path, "is not a regular file: pass the EyeLink .asc export itself")
+        raise DatasetError(path, f"is not a regular file: pass {hint} itself")
     return os.fdopen(fd, "rb")
 
 
@@ -113,8 +116,9 @@ def scan_asc(path: str | Path) -> AscLayout:
                 )  # fmt: skip
             if b"\x00" in raw:
                 raise DatasetError(
-                    path, "is a binary file, not the text an EyeLink .asc export is (the EDF "
-                    "itself?): convert the EDF with edf2asc and pass the .asc",
+                    path, "is a binary file, not the text an EyeLink .asc export is: if it is "
+                    "the EyeLink recording itself, name it .edf (import-eyelink reads it); "
+                    "otherwise export the .asc again with edf2asc",
                 )  # fmt: skip
             try:
                 text = raw.decode("utf-8")
@@ -217,7 +221,20 @@ def _check_times(layout: AscLayout) -> None:
             path, f"its samples span {(t[-1] - t[0]) / 3.6e6:.1f} h (more than 24 h): the "
             "timestamps are broken; export the recording again with edf2asc",
         )  # fmt: skip
-    # the interval over ~200 ms, so that whole-millisecond stamps of 2000 Hz average out
+    interval = median_interval(layout)
+    if interval is not None and abs(interval - step) > RATE_TOLERANCE * step:
+        raise DatasetError(
+            path, f"declares RATE {layout.rate:g} Hz (line {layout.rate_line}) but its "
+            f"samples come every {interval:.4g} ms ({1000.0 / interval:.4g} Hz): the header "
+            f"and the timestamps disagree by more than {100 * RATE_TOLERANCE:g} %; export the "
+            "recording again with edf2asc (was the RATE edited?)",
+        )  # fmt: skip
+
+
+def median_interval(layout: AscLayout) -> float | None:
+    """Median interval between samples (ms), over ~200 ms within each recording block so that
+    whole-millisecond stamps of 2000 Hz average out; None when no block has two samples."""
+    t, step = layout.times_ms, layout.step_ms
     lagged = []
     for b in np.unique(layout.blocks):
         tb = t[layout.blocks == b]
@@ -226,15 +243,8 @@ def _check_times(layout: AscLayout) -> None:
         k = int(min(max(1, round(200.0 / step)), len(tb) - 1))
         lagged.append((tb[k:] - tb[:-k]) / k)
     if not lagged:
-        return
-    interval = float(np.median(np.concatenate(lagged)))
-    if abs(interval - step) > RATE_TOLERANCE * step:
-        raise DatasetError(
-            path, f"declares RATE {layout.rate:g} Hz (line {layout.rate_line}) but its "
-            f"samples come every {interval:.4g} ms ({1000.0 / interval:.4g} Hz): the header "
-            f"and the timestamps disagree by more than {100 * RATE_TOLERANCE:g} %; export the "
-            "recording again with edf2asc (was the RATE edited?)",
-        )  # fmt: skip
+        return None
+    return float(np.median(np.concatenate(lagged)))
 
 
 def sample_slots(layout: AscLayout) -> tuple[np.ndarray, np.ndarray]:

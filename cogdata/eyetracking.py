@@ -1,7 +1,10 @@
-"""Import real eye tracking: an EyeLink ``.asc`` export into the dataset's gaze physio file.
+"""Import real eye tracking: an EyeLink ``.edf`` recording or its ``.asc`` export into the
+dataset's gaze physio file.
 
-The samples are read with :func:`mne.io.read_raw_eyelink`, put on the EEG clock through the
-trigger events both devices recorded, and written as the recording's BIDS eye-tracking physio
+The samples are read, by the file's suffix, from the ``.edf`` with eyelinkio (SR Research's
+EDF API; :mod:`cogdata.eyelink_edf`) or from the ``.asc`` with
+:func:`mne.io.read_raw_eyelink`, put on the EEG clock through the trigger events both devices
+recorded, and written as the recording's BIDS eye-tracking physio
 (``_recording-eye1_physio.tsv.gz`` + ``.json``: ``timestamp`` in s from the first EEG sample,
 ``x_coordinate``/``y_coordinate`` in screen pixels, ``pupil_size``).
 
@@ -19,7 +22,9 @@ later sample earlier. Lost samples (EyeLink writes ``.`` for them) and blinks
 samples before the first or after the last EEG sample are dropped.
 
 Checks, all made before anything in the dataset is touched (:func:`scan_asc` reads the text
-before MNE does): the ``.asc`` is a regular text file (not a FIFO, a device, a folder or the
+before MNE does; :func:`~cogdata.eyelink_edf.scan_edf` makes the same checks of an ``.edf``,
+and refuses an EEG file in the European Data Format, which shares the suffix): the ``.asc`` is
+a regular text file (not a FIFO, a device, a folder or the
 binary EDF), every recording block ends with ``END`` (a truncated copy does not), it has
 samples, their timestamps only go forward, and the ``RATE`` its ``SAMPLES`` line declares
 agrees with them within :data:`RATE_TOLERANCE`; a binocular file needs the eye to import.
@@ -37,6 +42,7 @@ import logging
 import math
 import re
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +52,7 @@ from .dataset import Recording
 from .errors import DatasetError
 from .eyelink_asc import (
     EYES,
+    AscLayout,
     choose_eye,
     per_sample_line,
     sample_slots,
@@ -89,14 +96,16 @@ def _message_times(raw) -> list[tuple[float, str]]:
 def shared_events(rec: Recording, raw, *, message_regex: str | None = None) -> pd.DataFrame:
     """Pairs of (eye-tracker time, EEG onset) of the trigger events both devices recorded.
 
-    ``message_regex`` (one group) extracts the code from a message (e.g. ``r"TRIGGER (\\d+)"``);
-    by default the whole message text or its last word is compared with the EEG events'
-    ``trial_type`` and ``value``.
+    ``raw`` is MNE's reading of an ``.asc`` (its message annotations) or a list of
+    (time in s, message text); ``message_regex`` (one group) extracts the code from a message
+    (e.g. ``r"TRIGGER (\\d+)"``); by default the whole message text or its last word is
+    compared with the EEG events' ``trial_type`` and ``value``.
     """
+    messages = raw if isinstance(raw, list) else _message_times(raw)
     eeg = _eeg_event_keys(rec)
     pattern = re.compile(message_regex) if message_regex else None
     by_key_eye: dict[str, list[float]] = {}
-    for t, text in _message_times(raw):
+    for t, text in messages:
         if pattern is not None:
             m = pattern.search(text)
             candidates = [m.group(1)] if m else []
@@ -146,6 +155,73 @@ def _check_parameters(message_regex: str | None, tolerance_s: float, eye: str | 
 
 
 # -- reading ---------------------------------------------------------------------------------
+@dataclass
+class _EyeSamples:
+    """One eye's samples of a file as its reader gives them, before the alignment."""
+
+    layout: AscLayout
+    eye: str
+    #: x, y, pupil of each sample, in file order.
+    values: np.ndarray
+    #: (time in s from ``layout.start_ms``, text) of every message.
+    messages: list[tuple[float, str]]
+    #: (onset in s from ``layout.start_ms``, duration in s) of every blink.
+    blinks: list[tuple[float, float]]
+    reader: str
+
+
+def _asc_samples(path: Path, eye: str | None) -> _EyeSamples:
+    """An ``.asc`` export, checked by :func:`scan_asc` and read by MNE."""
+    import mne
+
+    layout = scan_asc(path)
+    eye = choose_eye(layout, eye)
+    try:
+        raw = mne.io.read_raw_eyelink(path, create_annotations=True, verbose="error")
+    except Exception as exc:  # noqa: BLE001 - the reader raises many types for broken files
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise DatasetError(
+            path, f"cannot be read as an EyeLink .asc file ({msg[:200]}): export the "
+            "recording again with edf2asc",
+        ) from None  # fmt: skip
+    picks = [f"xpos_{eye}", f"ypos_{eye}", f"pupil_{eye}"]
+    if any(p not in raw.ch_names for p in picks):
+        raise DatasetError(path, f"has no gaze position channels of the {eye} eye "
+                           f"({', '.join(picks)}): export them with edf2asc")  # fmt: skip
+    ann = raw.annotations
+    ann_offset = raw.first_time if ann.orig_time is not None else 0.0
+    blinks = [(float(onset - ann_offset), float(duration))
+              for onset, duration, desc in zip(ann.onset, ann.duration, ann.description,
+                                               strict=True)
+              if str(desc).startswith("BAD_blink")]  # fmt: skip
+    return _EyeSamples(layout, eye, per_sample_line(raw, layout, picks), _message_times(raw),
+                       blinks, "mne.io.read_raw_eyelink")  # fmt: skip
+
+
+def _edf_samples(path: Path, eye: str | None) -> _EyeSamples:
+    """An EyeLink ``.edf``, checked and read by :func:`cogdata.eyelink_edf.scan_edf`."""
+    from .eyelink_edf import scan_edf
+
+    edf = scan_edf(path)
+    eye = choose_eye(edf.layout, eye)
+    blinks = [(onset, duration) for onset, duration, _ in edf.blinks]  # both eyes, as MNE's
+    return _EyeSamples(edf.layout, eye, edf.gaze(eye), edf.messages, blinks,
+                       "eyelinkio (SR Research's EDF API)")  # fmt: skip
+
+
+def _eye_samples(path: Path, eye: str | None) -> _EyeSamples:
+    """The file's samples, by its suffix: ``.asc`` (edf2asc's text) or ``.edf`` (EyeLink's)."""
+    suffix = path.suffix.lower()
+    if suffix == ".edf":
+        return _edf_samples(path, eye)
+    if suffix == ".asc":
+        return _asc_samples(path, eye)
+    raise DatasetError(
+        path, f"has the suffix {path.suffix or '(none)'!r}, neither .edf nor .asc: pass the "
+        "EyeLink recording (.edf) or its edf2asc export (.asc), named with its suffix",
+    )  # fmt: skip
+
+
 def read_eyelink_gaze(
     asc_path: str | Path,
     rec: Recording,
@@ -154,10 +230,12 @@ def read_eyelink_gaze(
     tolerance_s: float = 0.005,
     eye: str | None = None,
 ) -> tuple[pd.DataFrame, dict, dict]:
-    """The gaze samples of an EyeLink ``.asc`` file on ``rec``'s EEG clock.
+    """The gaze samples of an EyeLink ``.edf`` or ``.asc`` file on ``rec``'s EEG clock.
 
-    ``eye`` (``"left"``/``"right"``) is needed for a binocular file; a monocular file's eye is
-    taken by default.
+    The suffix (case-insensitive) chooses the reader: ``.edf`` is read with eyelinkio
+    (:func:`cogdata.eyelink_edf.scan_edf`), ``.asc`` with :func:`mne.io.read_raw_eyelink`
+    after :func:`scan_asc`. ``eye`` (``"left"``/``"right"``) is needed for a binocular file; a
+    monocular file's eye is taken by default.
 
     Returns
     -------
@@ -167,13 +245,15 @@ def read_eyelink_gaze(
     meta : dict
         The physio sidecar fields (``SamplingFrequency``, ``RecordedEye`` ...).
     findings : dict
-        ``n_shared_events``, ``offset_s``, ``rate``, ``max_residual_ms``, ``n_samples``,
-        ``lost_samples``, ``blink_samples``, ``missing_samples``, ``dropped_outside_eeg``.
+        ``source``, ``reader``, ``n_shared_events``, ``offset_s``, ``rate``,
+        ``max_residual_ms``, ``n_samples``, ``lost_samples``, ``blink_samples``,
+        ``missing_samples``, ``dropped_outside_eeg``.
 
     Raises
     ------
     DatasetError
-        Naming the file: see :func:`scan_asc`; unreadable, no gaze channels, fewer than
+        Naming the file: see :func:`scan_asc` and :func:`cogdata.eyelink_edf.scan_edf`; a
+        suffix other than ``.edf``/``.asc``, unreadable, no gaze channels, fewer than
         :data:`MIN_SHARED_TRIGGERS` shared triggers, or triggers that do not line up.
     ValueError
         A parameter outside its range (``tolerance_s`` in (0, 0.1] s, ``message_regex`` with
@@ -183,21 +263,9 @@ def read_eyelink_gaze(
 
     _check_parameters(message_regex, tolerance_s, eye)
     asc_path = Path(asc_path)
-    layout = scan_asc(asc_path)
-    eye = choose_eye(layout, eye)
-    try:
-        raw = mne.io.read_raw_eyelink(asc_path, create_annotations=True, verbose="error")
-    except Exception as exc:  # noqa: BLE001 - the reader raises many types for broken files
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise DatasetError(
-            asc_path, f"cannot be read as an EyeLink .asc file ({msg[:200]}): export the "
-            "recording again with edf2asc",
-        ) from None  # fmt: skip
-    picks = [f"xpos_{eye}", f"ypos_{eye}", f"pupil_{eye}"]
-    if any(p not in raw.ch_names for p in picks):
-        raise DatasetError(asc_path, f"has no gaze position channels of the {eye} eye "
-                           f"({', '.join(picks)}): export them with edf2asc")  # fmt: skip
-    pairs = shared_events(rec, raw, message_regex=message_regex)
+    source = _eye_samples(asc_path, eye)
+    layout, eye = source.layout, source.eye
+    pairs = shared_events(rec, source.messages, message_regex=message_regex)
     if len(pairs) == 0:
         raise DatasetError(
             asc_path,
@@ -223,22 +291,17 @@ def read_eyelink_gaze(
             f"(largest misfit {1000 * worst:.1f} ms, clock rate {rate:.4f}): the messages and "
             "events are not the same triggers; check the pairing (--message-regex)"
         )  # fmt: skip
-    values = per_sample_line(raw, layout, picks)
     slot, slot_ms = sample_slots(layout)
     data = np.full((3, len(slot_ms)), np.nan)
-    data[:, slot] = values
+    data[:, slot] = source.values
     missing = np.ones(len(slot_ms), dtype=bool)
     missing[slot] = False
-    t_eye_s = (slot_ms - layout.start_ms) / 1000.0  # MNE's annotation clock: the first START
+    t_eye_s = (slot_ms - layout.start_ms) / 1000.0  # the messages' clock: the first START
     times = offset + rate * t_eye_s
     lost = ~np.isfinite(data[0]) | ~np.isfinite(data[1])
     blink = np.zeros(len(slot_ms), dtype=bool)
-    ann = raw.annotations
-    ann_offset = raw.first_time if ann.orig_time is not None else 0.0
-    for onset, duration, desc in zip(ann.onset, ann.duration, ann.description, strict=True):
-        if str(desc).startswith("BAD_blink"):
-            start = onset - ann_offset
-            blink |= (t_eye_s >= start) & (t_eye_s <= start + duration)
+    for start, duration in source.blinks:
+        blink |= (t_eye_s >= start) & (t_eye_s <= start + duration)
     data[:, blink | lost] = np.nan
     with warnings.catch_warnings(), mne.utils.use_log_level("error"):
         warnings.simplefilter("ignore")  # the EEG is read for its duration only
@@ -269,6 +332,7 @@ def read_eyelink_gaze(
     }
     findings = {
         "source": asc_path.name,
+        "reader": source.reader,
         "n_shared_events": int(len(pairs)),
         "offset_s": round(float(offset), 6),
         "rate": round(float(rate), 8),
@@ -341,7 +405,7 @@ def import_eyelink(
             asc_path, rec, message_regex=message_regex, tolerance_s=tolerance_s, eye=eye
         )
         meta["Description"] = (
-            f"Imported from {asc_path.name} with mne.io.read_raw_eyelink; on the EEG clock "
+            f"Imported from {asc_path.name} with {findings['reader']}; on the EEG clock "
             f"through {findings['n_shared_events']} shared triggers (largest misfit "
             f"{findings['max_residual_ms']:.2f} ms); NaN during blinks and lost or missing "
             "samples."
@@ -414,7 +478,8 @@ def _derivative_description() -> dict:
 def _provenance(rec, asc_path: Path, tsv: Path, sidecar: Path, findings: dict, message_regex,
                 tolerance_s: float, eye: str | None) -> dict:  # fmt: skip
     """The record of ``derivatives/eyelinkimport/sub-XX/eeg/..._desc-import_provenance.json``:
-    the .asc and the EEG events with their checksums, the parameters and the alignment."""
+    the .edf or .asc and the EEG events with their checksums, the parameters and the
+    alignment."""
     from .provenance import provenance
 
     record = provenance(

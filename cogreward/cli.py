@@ -278,16 +278,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "import-eyelink",
-        help="import an EyeLink .asc file as a recording's gaze (on the EEG clock)",
-        description="Read an EyeLink .asc export (mne.io.read_raw_eyelink), put it on the EEG "
+        help="import an EyeLink .edf recording or .asc export as a recording's gaze (on the "
+        "EEG clock)",
+        description="Read an EyeLink .edf recording (eyelinkio, the 'eyelink' extra; no "
+        "conversion needed) or its .asc export (mne.io.read_raw_eyelink), put it on the EEG "
         "clock through the trigger messages that match the recording's EEG events "
         "(trial_type or value; offset and drift fitted), mark blinks and lost samples (NaN) "
         "and write the recording's BIDS eye-tracking physio file. Refused, with nothing "
-        "changed: a file that is not a regular, complete .asc text export, whose RATE "
-        f"disagrees with its timestamps, or with fewer than {MIN_SHARED_TRIGGERS} shared "
-        "triggers.",
+        "changed: a file that is not a regular, complete EyeLink .edf or .asc (an EEG file in "
+        "the European Data Format is named as one), whose sampling rate disagrees with its "
+        f"timestamps, or with fewer than {MIN_SHARED_TRIGGERS} shared triggers.",
     )
-    p.add_argument("asc", type=Path, help="EyeLink .asc file")
+    p.add_argument("asc", type=Path, metavar="EYELINK",
+                   help="EyeLink .edf recording or its .asc export")  # fmt: skip
     p.add_argument("root", type=Path, help="dataset root")
     p.add_argument("--subject", required=True, type=_eyelink_label("subject", "sub"),
                    help="subject label, letters and digits (01, not sub-01)")  # fmt: skip
