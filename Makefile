@@ -11,6 +11,7 @@ DEMO   ?= demo_output
 # model's epoch budget, the `smoke` preset)
 DEMO_SUBJECTS   ?= 6
 DEMO_DURATION_S ?= 150
+DEMO_REALISM    ?= study
 DEMO_ERP_FLAGS  ?= --no-spatial
 DEMO_MODELS     ?= light,resnet18
 DEMO_EPOCHS     ?= 60,resnet18=8
@@ -75,7 +76,7 @@ test-all: $(STAMP) node
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 demo: $(STAMP)
-	$(BIN)/cogreward simulate --out $(DEMO)/dataset --subjects $(DEMO_SUBJECTS) --duration-s $(DEMO_DURATION_S) --seed 0 --sessions braking --n-jobs 2 --overwrite
+	$(BIN)/cogreward simulate --out $(DEMO)/dataset --subjects $(DEMO_SUBJECTS) --duration-s $(DEMO_DURATION_S) --realism $(DEMO_REALISM) --seed 0 --sessions braking --n-jobs 2 --overwrite
 	$(BIN)/cogreward validate $(DEMO)/dataset
 	$(BIN)/cogreward info $(DEMO)/dataset
 	$(BIN)/cogreward preprocess $(DEMO)/dataset --tasks emergencybraking --n-jobs 2
