@@ -67,7 +67,8 @@ test: $(STAMP) node realdata
 	@$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "pytest collected no tests"; exit 0; fi; exit $$rc
 
-# the truth suite: the slow tests that check recovered ground truth through the real pipeline
+# the truth suite: the slow tests that check a known answer through the real pipeline (ground
+# truth, the same bytes however the work is run)
 # (marker `truth`) and the real-data tests; .ci/run runs it after `make test`
 test-truth: $(STAMP) node realdata
 	$(BIN)/python -m pytest -m truth $(PYTEST_ARGS)

@@ -260,6 +260,8 @@ def _tree_digest(root: Path) -> dict[str, str]:
     }
 
 
+@pytest.mark.slow
+@pytest.mark.truth
 def test_same_seed_same_bytes_whatever_n_jobs(tmp_path):
     from cogdata.simulate import SimulationConfig, simulate_dataset
 

@@ -99,6 +99,8 @@ def test_rerun_is_a_no_op_and_a_changed_parameter_reruns(pp_root):
     shutil.rmtree(copy)
 
 
+@pytest.mark.slow
+@pytest.mark.truth
 def test_dask_cluster_gives_the_serial_result(pp_root, tmp_path):
     """Same input and config give byte-identical FIFs: a fresh copy run on 2 Dask worker
     processes reproduces the serial run of the fixture."""

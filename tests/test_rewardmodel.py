@@ -393,6 +393,8 @@ def test_cli_all_four_models(export_dir, tmp_path):
     assert (out / "model.onnx").is_file() and (out / "model.safetensors").is_file()
 
 
+@pytest.mark.slow
+@pytest.mark.truth
 def test_weights_file_is_the_same_bytes_in_every_process(tmp_path):
     """safetensors writes its header's metadata in a per-process random order; the saved
     weights are canonicalised (sorted header), so the same tensors and metadata give the same

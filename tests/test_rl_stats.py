@@ -166,6 +166,8 @@ def test_markdown_prints_the_reference_drivers_beside_table2():
     assert "| braking | ours | vanilla | 2 | 1.00 [1.00, 1.00] | 2 / 0 / 0 |" in imp
 
 
+@pytest.mark.slow
+@pytest.mark.truth
 def test_two_seed_mini_grid_writes_the_rliable_tables(tmp_path):
     """The cheapest grid (one scenario, two methods without a reward model, two seeds)."""
     pytest.importorskip("gymnasium")
