@@ -407,8 +407,8 @@ def _add_bench_rl_parser(sub) -> None:
 
     presets = "; ".join(
         f"{p.name}: " + ", ".join(
-            f"{t} track {q.total_timesteps} steps, {len(q.seeds)} seed(s)"
-            for t, q in ((t, p.for_track(t)) for t in p.tracks)
+            f"{t} track {p.steps_text(t)} steps, {len(p.for_track(t).seeds)} seed(s)"
+            for t in p.tracks
         ) + f", {p.eval_episodes} evaluation episodes, "
         + ("every method" if p.methods is None else "methods " + ",".join(p.methods))
         for p in PRESETS.values()

@@ -54,7 +54,13 @@ class Preset:
     track_overrides : dict
         Per track, the fields that differ for its runs: ``{"state": {"seeds": ..., "td3":
         {...}}}``; ``td3`` and ``method_options`` are merged into the preset's, the other
-        fields replace its own (see :meth:`for_track`).
+        fields replace its own (see :meth:`for_track`). A track's overrides may hold its own
+        ``scenario_overrides``.
+    scenario_overrides : dict
+        Per scenario, the fields that differ for its runs (``{"leftturn": {"total_timesteps":
+        20_000}}``; merged like ``track_overrides``, applied after them: :meth:`for_run`).
+        Seeds are the track's for every scenario (paired by seed across methods), so a
+        scenario may not set them.
     """
 
     name: str
@@ -69,6 +75,7 @@ class Preset:
     tracks: tuple[str, ...] = ("image",)
     methods: tuple[str, ...] | None = None
     track_overrides: dict = field(default_factory=dict)
+    scenario_overrides: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         unknown = [t for t in (*self.tracks, *self.track_overrides) if t not in TRACKS]
@@ -82,6 +89,18 @@ class Preset:
             if bad:
                 raise ValueError(f"preset {self.name!r}: track_overrides[{track!r}] sets "
                                  f"{bad}, not fields of a preset")  # fmt: skip
+        scenario_fields = fields - {"seeds", "scenario_overrides"}
+        nested = [("", self.scenario_overrides)] + [
+            (f"track_overrides[{t!r}].", c.get("scenario_overrides", {}))
+            for t, c in self.track_overrides.items()
+        ]  # fmt: skip
+        for where, overrides in nested:
+            for scenario, changes in overrides.items():
+                bad = sorted(set(changes) - scenario_fields)
+                if bad:
+                    raise ValueError(f"preset {self.name!r}: {where}scenario_overrides"
+                                     f"[{scenario!r}] sets {bad}: a scenario may set "
+                                     f"{sorted(scenario_fields)}")  # fmt: skip
 
     def replace(self, **changes) -> Preset:
         return dataclasses.replace(self, **changes)
@@ -91,10 +110,19 @@ class Preset:
         preset: ``bench-rl --preset paper --timesteps 20000``); the rest unchanged."""
         if int(total_timesteps) < 1:
             raise ValueError(f"total_timesteps must be >= 1, got {total_timesteps}")
-        overrides = {t: {k: v for k, v in c.items() if k != "total_timesteps"}
-                     for t, c in self.track_overrides.items()}  # fmt: skip
-        return dataclasses.replace(self, total_timesteps=int(total_timesteps),
-                                   track_overrides=overrides)  # fmt: skip
+
+        def without_steps(changes: dict) -> dict:
+            out = {k: v for k, v in changes.items() if k != "total_timesteps"}
+            nested = out.get("scenario_overrides")
+            if nested:
+                out["scenario_overrides"] = {sc: without_steps(c) for sc, c in nested.items()}
+            return out
+
+        return dataclasses.replace(
+            self, total_timesteps=int(total_timesteps),
+            track_overrides={t: without_steps(c) for t, c in self.track_overrides.items()},
+            scenario_overrides={sc: without_steps(c) for sc, c in self.scenario_overrides.items()},
+        )  # fmt: skip
 
     def for_track(self, track: str) -> Preset:
         """The preset of one track's runs: its overrides applied (``td3`` and
@@ -103,12 +131,31 @@ class Preset:
         if track not in TRACKS:
             raise ValueError(f"track must be one of {TRACKS}, got {track!r}")
         changes = dict(self.track_overrides.get(track, {}))
-        for merged in ("td3", "method_options"):
+        for merged in ("td3", "method_options", "scenario_overrides"):
             if merged in changes:
                 changes[merged] = {**getattr(self, merged), **changes[merged]}
         if "seeds" in changes:
             changes["seeds"] = tuple(changes["seeds"])
         return dataclasses.replace(self, **changes, tracks=(track,), track_overrides={})
+
+    def steps_text(self, track: str) -> str:
+        """A track's training steps for ``--help`` and logs: ``"10000 (leftturn 20000)"``."""
+        preset = self.for_track(track)
+        return f"{preset.total_timesteps}" + "".join(
+            f" ({sc} {c['total_timesteps']})"
+            for sc, c in preset.scenario_overrides.items() if "total_timesteps" in c
+        )  # fmt: skip
+
+    def for_run(self, track: str, scenario: str) -> Preset:
+        """The preset of one run: the track's (:meth:`for_track`), then the scenario's
+        overrides (``td3`` and ``method_options`` merged, other fields replaced), with no
+        overrides left."""
+        preset = self.for_track(track)
+        changes = dict(preset.scenario_overrides.get(scenario, {}))
+        for merged in ("td3", "method_options"):
+            if merged in changes:
+                changes[merged] = {**getattr(preset, merged), **changes[merged]}
+        return dataclasses.replace(preset, **changes, scenario_overrides={})
 
 
 #: TD3 settings shared by the presets (SB3 defaults where not named; the study's values for
@@ -185,11 +232,14 @@ PRESETS: dict[str, Preset] = {
         # the state track: TD3 on the state vector, ten seeds (docs/rl-benchmark.md,
         # "The state track"); 10,000 steps, batch 128: vanilla learned braking on both pilot
         # seeds and the left turn on one of two (batch 256 cost 3.7x per gradient step)
+        # the left turn 20,000: at 10,000 vanilla waited for gaps in 3 of 10 seeds; the two
+        # seeds that failed worst there did at 20,000 (docs/rl-benchmark.md, "The laptop table")
         track_overrides={
             "state": {
                 "total_timesteps": 10_000,
                 "seeds": tuple(range(10)),
                 "td3": {"buffer_size": 100_000, "learning_starts": 1_000, "batch_size": 128},
+                "scenario_overrides": {"leftturn": {"total_timesteps": 20_000}},
             }
         },
     ),

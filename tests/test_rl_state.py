@@ -209,6 +209,41 @@ def test_preset_for_track_merges_the_overrides():
         base.replace(tracks=("pixels",))
 
 
+def test_scenario_overrides_apply_per_run_and_keep_other_runs_configs():
+    """A scenario's overrides (laptop: the state track's left turn trains 20,000 steps) reach
+    that scenario's runs only; the other runs' configs are what they were without the field (so
+    their finished runs stay reusable); a pilot's ``--timesteps`` wins over them; a scenario may
+    not set seeds (runs are paired by seed across methods)."""
+    from rl_demo.bench.run import RunSpec
+
+    laptop = PRESETS["laptop"]
+    assert laptop.for_run("state", "leftturn").total_timesteps == 20_000
+    assert laptop.for_run("state", "braking").total_timesteps == 10_000
+    assert laptop.for_run("image", "leftturn").total_timesteps == 7_000
+    assert laptop.steps_text("state") == "10000 (leftturn 20000)"
+    braking = RunSpec("braking", "vanilla", 0, laptop, track="state").config()["preset"]
+    assert "scenario_overrides" not in braking and "methods" not in braking
+    plain = laptop.replace(
+        track_overrides={
+            "state": {
+                k: v
+                for k, v in laptop.track_overrides["state"].items()
+                if k != "scenario_overrides"
+            }
+        }
+    )
+    assert RunSpec("braking", "vanilla", 0, plain, track="state").config()["preset"] == braking
+    left = RunSpec("leftturn", "vanilla", 0, laptop, track="state").config()["preset"]
+    assert {k for k in left if left[k] != braking[k]} == {"total_timesteps"}
+    pilot = laptop.with_timesteps(500)
+    assert pilot.for_run("state", "leftturn").total_timesteps == 500
+    merged = PRESETS["smoke"].replace(scenario_overrides={"leftturn": {"td3": {"batch_size": 7}}})
+    run = merged.for_run("image", "leftturn")
+    assert run.td3["batch_size"] == 7 and run.td3["learning_rate"] == merged.td3["learning_rate"]
+    with pytest.raises(ValueError, match="a scenario may set"):
+        PRESETS["smoke"].replace(scenario_overrides={"leftturn": {"seeds": (1,)}})
+
+
 #: A smoke-size state-track grid: 150 steps (50 gradient steps), one evaluation episode.
 TINY_STATE = tiny_preset("tiny-state", tracks=("state",))
 

@@ -347,6 +347,6 @@ def describe(preset: Preset) -> str:
     """One line about a preset for ``--help``: per track, its steps and seeds."""
     parts = []
     for track in preset.tracks:
-        p = preset.for_track(track)
-        parts.append(f"{track} {p.total_timesteps} steps, seeds {list(p.seeds)}")
+        seeds = list(preset.for_track(track).seeds)
+        parts.append(f"{track} {preset.steps_text(track)} steps, seeds {seeds}")
     return f"{preset.name}: {'; '.join(parts)}, {preset.eval_episodes} eval episodes"

@@ -47,7 +47,8 @@ class RunSpec:
     dataset: str | None = None
     beta: float = -1.0
     #: ``"image"`` (frames, the attention CNN) or ``"state"`` (the state vector):
-    #: :data:`~rl_demo.presets.TRACKS`. ``preset`` becomes the track's (:meth:`Preset.for_track`).
+    #: :data:`~rl_demo.presets.TRACKS`. ``preset`` becomes the run's: the track's, then the
+    #: scenario's (:meth:`Preset.for_run`).
     track: str = "image"
     #: Where the policy and r_cog run: ``"cpu"``, ``"cuda"`` (checked by the grid,
     #: :func:`~rl_demo.checkpoint.check_device`).
@@ -60,7 +61,7 @@ class RunSpec:
     rlhf_sha256: str | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "preset", self.preset.for_track(self.track))
+        object.__setattr__(self, "preset", self.preset.for_run(self.track, self.scenario))
 
     @property
     def name(self) -> str:
@@ -75,8 +76,10 @@ class RunSpec:
             "seed": self.seed,
             "track": self.track,
             "device": self.device,
-            # the grid's default methods are not a property of one run (nor in its config)
-            "preset": {k: v for k, v in asdict(self.preset).items() if k != "methods"},
+            # the grid's default methods are not a property of one run (nor in its config);
+            # the scenario's overrides are applied (Preset.for_run), so none are left to record
+            "preset": {k: v for k, v in asdict(self.preset).items()
+                       if k not in ("methods", "scenario_overrides")},  # fmt: skip
             "policy": TRACK_POLICY_NAMES[self.track],
             "beta": self.beta if method.uses_cog else 0.0,
             "reward_model": self.reward_model if method.uses_cog else None,
