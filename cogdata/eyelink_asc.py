@@ -202,32 +202,44 @@ def _number(path: Path, number: int, tokens: list[str], i: int, what: str) -> fl
 
 
 def _check_times(layout: AscLayout) -> None:
-    """Timestamps that go forward, over at most a day, at the declared rate."""
-    path, t, step = layout.path, layout.times_ms, layout.step_ms
+    """Timestamps of an ``.asc`` that go forward, over at most a day, at the declared rate."""
+    t = layout.times_ms
     if not np.all(np.isfinite(t)):
         i = int(np.flatnonzero(~np.isfinite(t))[0])
-        raise DatasetError(path, f"line {layout.lines[i]}: the sample time is {t[i]}: fix it")
+        raise DatasetError(
+            layout.path, f"line {layout.lines[i]}: the sample time is {t[i]}: fix it"
+        )
+    check_sample_times(
+        layout, sample=lambda i: f"line {layout.lines[i]}",
+        rate=f"RATE {layout.rate:g} Hz (line {layout.rate_line})",
+        fix="export the recording again with edf2asc", edited="the RATE",
+    )  # fmt: skip
+
+
+def check_sample_times(layout: AscLayout, *, sample, rate: str, fix: str, edited: str) -> None:
+    """Refuse, in one line ending with ``fix``, samples out of time order, spanning over a day,
+    or coming at another rate than the header's (``rate``: how the header states it; ``sample``:
+    how sample ``i`` is named; ``edited``: what may have been edited to disagree)."""
+    path, t, step = layout.path, layout.times_ms, layout.step_ms
     d = np.diff(t)
     wrong = d < 0 if layout.coarse else d <= 0
     if wrong.any():
         i = int(np.flatnonzero(wrong)[0])
         raise DatasetError(
-            path, f"the samples are not in time order: line {layout.lines[i + 1]} "
-            f"({t[i + 1]:.10g} ms) follows line {layout.lines[i]} ({t[i]:.10g} ms); export the "
-            "recording again with edf2asc (was the file edited or joined?)",
+            path, f"the samples are not in time order: {sample(i + 1)} ({t[i + 1]:.10g} ms) "
+            f"follows {sample(i)} ({t[i]:.10g} ms); {fix} (was the file edited or joined?)",
         )  # fmt: skip
     if len(t) and t[-1] - t[0] > MAX_SPAN_MS:
         raise DatasetError(
             path, f"its samples span {(t[-1] - t[0]) / 3.6e6:.1f} h (more than 24 h): the "
-            "timestamps are broken; export the recording again with edf2asc",
+            f"timestamps are broken; {fix}",
         )  # fmt: skip
     interval = median_interval(layout)
     if interval is not None and abs(interval - step) > RATE_TOLERANCE * step:
         raise DatasetError(
-            path, f"declares RATE {layout.rate:g} Hz (line {layout.rate_line}) but its "
-            f"samples come every {interval:.4g} ms ({1000.0 / interval:.4g} Hz): the header "
-            f"and the timestamps disagree by more than {100 * RATE_TOLERANCE:g} %; export the "
-            "recording again with edf2asc (was the RATE edited?)",
+            path, f"declares {rate} but its samples come every {interval:.4g} ms "
+            f"({1000.0 / interval:.4g} Hz): the header and the timestamps disagree by more "
+            f"than {100 * RATE_TOLERANCE:g} %; {fix} (was {edited} edited?)",
         )  # fmt: skip
 
 

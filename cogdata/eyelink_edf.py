@@ -26,7 +26,11 @@ from pathlib import Path
 import numpy as np
 
 from .errors import DatasetError
-from .eyelink_asc import MAX_SPAN_MS, RATE_TOLERANCE, AscLayout, _open_regular, median_interval
+from .eyelink_asc import (
+    AscLayout,
+    _open_regular,
+    check_sample_times,
+)
 
 #: First bytes of an EyeLink EDF file (``SR_RESEARCH_COMPANY`` or similar follows).
 EYELINK_SIGNATURE = b"SR_RESEARCH_"
@@ -191,27 +195,8 @@ def recording_from_arrays(path: Path, arrays: dict[str, np.ndarray]) -> EdfRecor
 
 
 def _check_times(layout: AscLayout) -> None:
-    """Timestamps that go forward, over at most a day, at the header's sampling rate."""
-    path, t, step = layout.path, layout.times_ms, layout.step_ms
-    d = np.diff(t)
-    wrong = d < 0 if layout.coarse else d <= 0
-    if wrong.any():
-        i = int(np.flatnonzero(wrong)[0])
-        raise DatasetError(
-            path, f"the samples are not in time order: sample {i + 2} ({t[i + 1]:.10g} ms) "
-            f"follows sample {i + 1} ({t[i]:.10g} ms); copy the file from the tracker PC "
-            "again (was it edited or joined?)",
-        )  # fmt: skip
-    if len(t) and t[-1] - t[0] > MAX_SPAN_MS:
-        raise DatasetError(
-            path, f"its samples span {(t[-1] - t[0]) / 3.6e6:.1f} h (more than 24 h): the "
-            "timestamps are broken; copy the file from the tracker PC again",
-        )  # fmt: skip
-    interval = median_interval(layout)
-    if interval is not None and abs(interval - step) > RATE_TOLERANCE * step:
-        raise DatasetError(
-            path, f"declares a sampling rate of {layout.rate:g} Hz in its header but its "
-            f"samples come every {interval:.4g} ms ({1000.0 / interval:.4g} Hz): the header "
-            f"and the timestamps disagree by more than {100 * RATE_TOLERANCE:g} %; copy the "
-            "file from the tracker PC again",
-        )  # fmt: skip
+    """Timestamps of an ``.edf`` that go forward, over at most a day, at the header's rate."""
+    check_sample_times(
+        layout, sample=lambda i: f"sample {i + 1}", rate=f"a sampling rate of {layout.rate:g} Hz "
+        "in its header", fix="copy the file from the tracker PC again", edited="the file",
+    )  # fmt: skip
