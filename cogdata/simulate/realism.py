@@ -82,10 +82,10 @@ class Realism:
     p3_latency_base_s, p3_latency_rt_slope, p3_latency_sd_s : float
         Peak latency at the participant's mean RT, extra latency per s of RT (within the
         participant) and the trial's jitter. Easy: 0.38 s, 0.45, 15 ms (true r with RT ~0.9).
-        Study: 0.38 s, 0.072, 50 ms (single-trial P3 latencies spread by tens of ms): an effect
+        Study: 0.38 s, 0.105, 50 ms (single-trial P3 latencies spread by tens of ms): an effect
         whose pooled trial-level test at 20 participants has a median p near the study's
-        0.0438 under the measurement error of the pipeline's estimator (derivation in
-        ``docs/simulator.md``).
+        0.0438 under the measurement error of the whole pipeline (cleaning, xDAWN, fractional
+        area), measured on a 20-participant study dataset (derivation in ``docs/simulator.md``).
     p3_latency_range_s : (float, float)
         Latencies are clipped to this window (s).
     background_rms_uv : (float, float)
@@ -226,7 +226,7 @@ STUDY = Realism(
     p3_model="graded",
     p_high_criticality_scale=0.10,
     p3_passive_amplitude_factor=0.6,
-    p3_latency_rt_slope=0.072,
+    p3_latency_rt_slope=0.105,
     p3_latency_sd_s=0.05,
     p3_latency_range_s=(0.27, 0.58),
     background_rms_uv=(15.0, 21.0),
