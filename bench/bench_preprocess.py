@@ -137,19 +137,22 @@ def _warm_imports() -> float:
     return time.perf_counter() - started
 
 
-def _recording(root: Path | None, duration_s: float, tmp: Path) -> tuple[mne.io.BaseRaw, str]:
+def _recording(
+    root: Path | None, duration_s: float, tmp: Path, realism: str = "study"
+) -> tuple[mne.io.BaseRaw, str]:
     from cogdata import Dataset
 
     if root is None:
         from cogdata.simulate import SimulationConfig, simulate_dataset
 
-        root = tmp / "dataset"
+        root = tmp / f"dataset-{realism}"
         started = time.perf_counter()
-        simulate_dataset(
-            root,
-            SimulationConfig(n_subjects=1, seed=2024, duration_s=duration_s, sessions="braking"),
+        config = SimulationConfig(
+            n_subjects=1, seed=2024, duration_s=duration_s, sessions="braking", realism=realism
         )
-        print(f"simulated {root} in {time.perf_counter() - started:.1f} s (not counted)")
+        simulate_dataset(root, config)
+        print(f"simulated {root} ({realism} realism) in {time.perf_counter() - started:.1f} s "
+              "(not counted)")  # fmt: skip
     rec = Dataset(root).recordings()[0]
     return rec.eeg(preload=True), repr(rec)
 
@@ -165,23 +168,36 @@ def _fastest(runs: list[dict]) -> dict:
 
 
 def _run(raw: mne.io.BaseRaw, config: dict | None) -> dict:
+    """Run the stages on a copy of ``raw``; per stage also the process's user and system CPU
+    seconds (``os.times`` between stage ends: with one thread, the work itself, which other
+    jobs on the machine change far less than the wall clock)."""
     from analysis.preprocess.stages import run_stages
 
+    mark = [os.times()]
+
+    def cpu(stage: str, found: dict) -> None:
+        now = os.times()
+        found["user_s"] = now.user - mark[0].user
+        found["system_s"] = now.system - mark[0].system
+        mark[0] = now
+
     started = time.perf_counter()
-    _, findings = run_stages(raw.copy(), config)
+    _, findings = run_stages(raw.copy(), config, callback=cpu)
     findings["_total_s"] = time.perf_counter() - started
     return findings
 
 
 def _print(label: str, findings: dict) -> None:
     print(f"\n{label}")
-    print(f"  {'stage':<14}{'seconds':>9}{'peak MB':>10}")
-    for stage, found in findings.items():
-        if stage.startswith("_"):
-            continue
-        print(f"  {stage:<14}{found['seconds']:>9.2f}{found['peak_mb']:>10.0f}")
-    peak = max(f["peak_mb"] for s, f in findings.items() if not s.startswith("_"))
-    print(f"  {'total':<14}{findings['_total_s']:>9.2f}{peak:>10.0f}")
+    print(f"  {'stage':<14}{'seconds':>9}{'user s':>8}{'sys s':>7}{'peak MB':>10}")
+    stages = {s: f for s, f in findings.items() if not s.startswith("_")}
+    for stage, found in stages.items():
+        print(f"  {stage:<14}{found['seconds']:>9.2f}{found.get('user_s', 0):>8.2f}"
+              f"{found.get('system_s', 0):>7.2f}{found['peak_mb']:>10.0f}")  # fmt: skip
+    peak = max(f["peak_mb"] for f in stages.values())
+    user = sum(f.get("user_s", 0) for f in stages.values())
+    system = sum(f.get("system_s", 0) for f in stages.values())
+    print(f"  {'total':<14}{findings['_total_s']:>9.2f}{user:>8.2f}{system:>7.2f}{peak:>10.0f}")
     method = next(iter(findings.values()))["peak_mb_method"]
     print(f"  (peak MB: {method}; the process holds the recording and the imports too)")
     ica = findings["ica"]
@@ -218,6 +234,14 @@ def main() -> None:
         "--study-rule", action="store_true",
         help="also run the study's removal rule (ica.rule = brain: fits the dipoles)",
     )  # fmt: skip
+    parser.add_argument(
+        "--realism", choices=("study", "easy"), default="study",
+        help="the simulated session's realism level (cogreward simulate --realism)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--compare-realism", action="store_true",
+        help="also simulate the other realism level (same seed) and run it: per-stage ratio",
+    )  # fmt: skip
     args = parser.parse_args()
     mne.set_log_level("ERROR")
     logging.basicConfig(level=logging.WARNING)
@@ -225,13 +249,19 @@ def main() -> None:
     import_s = _warm_imports()
     # the temporary dataset must outlive the runs: mne keeps the file names of the raw
     with tempfile.TemporaryDirectory() as tmp:
-        raw, label = _recording(args.root, args.duration_s, Path(tmp))
+        raw, label = _recording(args.root, args.duration_s, Path(tmp), args.realism)
+        other = None
+        if args.compare_realism and args.root is None:
+            level = "easy" if args.realism == "study" else "study"
+            other = (level, *_recording(None, args.duration_s, Path(tmp), level))
         from threadpoolctl import threadpool_limits
 
         print(f"BLAS/OpenMP threads: {args.threads} (--threads; load average before: "
               f"{' '.join(f'{x:.2f}' for x in os.getloadavg())})")  # fmt: skip
         with threadpool_limits(limits=args.threads):
-            _benchmark(raw, label, import_s, args)
+            best = _benchmark(raw, label, import_s, args)
+            if other is not None:
+                _compare_realism(args.realism, best, other, args.repeats)
         print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     print(f"\nprocess peak RSS over everything (ru_maxrss): {maxrss:.0f} MB")
@@ -300,6 +330,29 @@ def _benchmark(raw: mne.io.BaseRaw, label: str, import_s: float, args) -> None:
             f"\n  defaults vs unoptimised, same run: total x{slow['_total_s'] / total:.2f}, "
             f"ICA x{slow['ica']['seconds'] / best['ica']['seconds']:.2f}"
         )
+    return best
+
+
+def _compare_realism(level: str, best: dict, other: tuple, repeats: int) -> None:
+    """Run the stages on the other realism level's recording and print both, per stage."""
+    other_level, raw, label = other
+    runs = [_run(raw, None) for _ in range(max(1, repeats))]
+    obest = min(runs, key=lambda f: f["_total_s"])
+    _print(f"{other_level} realism, same run: {label}", obest)
+    print(f"\n  per stage, {level} vs {other_level} realism, same process: wall s and CPU s "
+          "(user + system)")  # fmt: skip
+    stages = [s for s in best if not s.startswith("_")]
+
+    def cpu(f: dict) -> float:
+        return f.get("user_s", 0.0) + f.get("system_s", 0.0)
+
+    for stage in stages:
+        a, b = best[stage], obest[stage]
+        print(f"    {stage:<14}{a['seconds']:>8.2f}{b['seconds']:>8.2f}{cpu(a):>8.2f}{cpu(b):>8.2f}"
+              f"  CPU x{cpu(a) / cpu(b) if cpu(b) else float('nan'):.2f}")  # fmt: skip
+    ta, tb = sum(cpu(best[s]) for s in stages), sum(cpu(obest[s]) for s in stages)
+    print(f"    {'total':<14}{best['_total_s']:>8.2f}{obest['_total_s']:>8.2f}{ta:>8.2f}{tb:>8.2f}"
+          f"  CPU x{ta / tb:.2f}")  # fmt: skip
 
 
 if __name__ == "__main__":

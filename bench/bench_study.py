@@ -124,6 +124,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="preprocessing TOML (default: the shipped defaults)",
     )
     parser.add_argument(
+        "--malloc-trim",
+        choices=("off", "dask"),
+        default="off",
+        help="'off' (default): the workers start without Dask's MALLOC_TRIM_THRESHOLD_=65536 "
+        "(distributed.nanny.pre-spawn-environ), which fixes glibc's mmap threshold at 128 KiB "
+        "and makes every large array fault its pages in afresh (docs/cluster.md); 'dask': "
+        "Dask's default",
+    )
+    parser.add_argument(
         "--no-report",
         action="store_true",
         help="skip the HTML report of each recording (written by default, as "
@@ -232,11 +241,21 @@ def project(rows: list[dict], stats: dict, counts: tuple[int, ...]) -> dict[str,
     }
 
 
+#: Dask's setting that makes its worker processes trim freed memory eagerly.
+PRE_SPAWN_TRIM = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
+
+
 # -- measuring ------------------------------------------------------------------------------
 def _rss_mb() -> float:
     import psutil
 
     return psutil.Process().memory_info().rss / 2**20
+
+
+def _cpu_and_faults() -> dict:
+    """This process's user and system CPU seconds and minor page faults so far."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return {"user_s": usage.ru_utime, "system_s": usage.ru_stime, "minor_faults": usage.ru_minflt}
 
 
 def _peak_rss_mb() -> float:
@@ -267,6 +286,7 @@ def _check_outcomes(outcomes) -> None:
 
 def run_cluster(args, sim_config, pp_config, root: Path) -> dict:
     """Both phases on a fresh LocalCluster; their task rows, stats and worker memory."""
+    import dask
     from dask.distributed import Client, LocalCluster, get_task_stream
     from distributed.metrics import time as dask_time
 
@@ -274,7 +294,10 @@ def run_cluster(args, sim_config, pp_config, root: Path) -> dict:
     from cogdata.simulate import simulate_dataset
 
     result: dict = {}
+    # None unsets the variable for the worker processes (distributed.nanny._get_env_variables)
+    trim = {} if args.malloc_trim == "dask" else {PRE_SPAWN_TRIM: None}
     with (
+        dask.config.set(trim),
         LocalCluster(
             n_workers=args.workers,
             threads_per_worker=1,
@@ -309,6 +332,7 @@ def run_cluster(args, sim_config, pp_config, root: Path) -> dict:
             stats = phase_stats(rows, t0, t1, args.workers)
             stats["projected_wall_s"] = project(rows, stats, (args.workers, *PROJECT_WORKERS))
             stats["peak_rss_mb"] = client.run(_peak_rss_mb)
+            stats["worker_cpu"] = client.run(_cpu_and_faults)
             if phase == "preprocess":
                 _check_outcomes(outcomes)
                 stats["inside_task_mean_s"] = statistics.fmean(o.seconds for o in outcomes)
@@ -392,6 +416,13 @@ def print_table(res: dict) -> None:
     row("peak RSS per worker, max, MB", peaks[0][-1], peaks[1][-1], "{:.0f}")
     row("peak RSS per worker, min, MB", peaks[0][0], peaks[1][0], "{:.0f}")
     print(f"{'  (idle worker RSS at start, MB)':40}{max(res['idle_rss_mb'].values()):>12.0f}")
+    cpu = [list(s["worker_cpu"].values()) for s in (sim, pp)]
+    row("worker user CPU, s (sum)", *(sum(c["user_s"] for c in x) for x in cpu), "{:.0f}")
+    row("worker system CPU, s (sum)", *(sum(c["system_s"] for c in x) for x in cpu), "{:.0f}")
+    row("minor page faults, millions (sum)",
+        *(sum(c["minor_faults"] for c in x) / 1e6 for x in cpu), "{:.2f}")  # fmt: skip
+    print(f"  (workers started {'with' if par['malloc_trim'] == 'dask' else 'without'} Dask's "
+          "MALLOC_TRIM_THRESHOLD_; simulate's figures include the workers' start-up)")  # fmt: skip
     w = str(res["workers"])
     row(
         f"model on {w} workers (measured above), s",
@@ -472,6 +503,7 @@ def main(argv: list[str] | None = None) -> int:
             "workers": args.workers,
             "threads_per_worker": 1,
             "memory_limit": args.memory_limit,
+            "malloc_trim": args.malloc_trim,
             "report": not args.no_report,
             "preprocess_config": str(args.config) if args.config else "defaults",
         },
