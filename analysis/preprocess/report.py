@@ -85,6 +85,87 @@ def report_events(raw: mne.io.BaseRaw, preferred: str = "brake_onset") -> list[s
     return [f for f in ranked if families[f] >= 2][:3]
 
 
+#: How each bad-channel criterion reads in the table (keys of ``bad_channels_by_criterion``).
+BAD_CHANNEL_REASONS = {
+    "prior": "marked bad in channels.tsv",
+    "flat": "flat",
+    "line_noise": "high-frequency noise",
+    "deviation": "amplitude deviation",
+    "correlation": "low correlation with its neighbours (RANSAC)",
+    "bridged": "bridged",
+}
+
+
+def _band_power_db(raw: mne.io.BaseRaw, bads: list[str]) -> dict[str, tuple[float, float]]:
+    """Each bad channel's mean power in 1-45 Hz and above 55 Hz, in dB relative to the median
+    good EEG channel, in the recording as read (before any cleaning); NaN where the recording
+    has no such band."""
+    picks = mne.pick_types(raw.info, eeg=True, exclude=[])
+    names = [raw.ch_names[p] for p in picks]
+    if not any(b in names for b in bads) or len(picks) < 2:
+        return {}
+    fmax = min(raw.info["sfreq"] / 2.0 - 1.0, 95.0)
+    psd = raw.compute_psd(method="welch", fmin=1.0, fmax=fmax, picks=picks, verbose=False,
+                          n_fft=min(2048, raw.n_times))  # fmt: skip
+    power, freqs = psd.get_data(), psd.freqs
+    good = [i for i, n in enumerate(names) if n not in bads] or list(range(len(names)))
+
+    def relative_db(sel: np.ndarray) -> np.ndarray:
+        if not sel.any():
+            return np.full(len(names), np.nan)
+        mean = np.maximum(power[:, sel].mean(axis=1), np.finfo(float).tiny)  # flat: no -inf
+        return 10.0 * np.log10(mean / np.median(mean[good]))
+
+    low, high = relative_db(freqs <= 45.0), relative_db(freqs >= 55.0)
+    return {n: (float(low[i]), float(high[i])) for i, n in enumerate(names) if n in bads}
+
+
+def bad_channel_rows(log: dict, raw_before: mne.io.BaseRaw) -> list[dict]:
+    """One row per bad channel: the criteria that flagged it and its measure (its band power
+    against the median good channel, as recorded; the partner of a bridged channel)."""
+    by = log.get("bad_channels_by_criterion") or {}
+    reasons: dict[str, list[str]] = {ch: [] for ch in log.get("bad_channels", [])}
+    for criterion, channels in by.items():
+        for ch in channels or []:
+            reasons.setdefault(ch, []).append(criterion)
+    pairs = (log.get("findings") or {}).get("bad_channels", {}).get("bridged_pairs") or []
+    partner = {mark: keep for mark, keep in pairs}
+    power = _band_power_db(raw_before, list(reasons))
+    rows = []
+    for ch, criteria in reasons.items():
+        measure = []
+        if ch in power:
+            low, high = power[ch]
+            bands = [f"{name} {db:+.1f} dB" for name, db in (("1-45 Hz", low), ("> 55 Hz", high))
+                     if not np.isnan(db)]  # fmt: skip
+            measure.append(f"power {', '.join(bands)} vs the median good channel")
+        if ch in partner:
+            measure.append(f"bridged to {partner[ch]}")
+        rows.append({
+            "channel": ch,
+            "reason": ", ".join(BAD_CHANNEL_REASONS.get(c, c) for c in criteria) or "bad",
+            "measure": "; ".join(measure),
+        })  # fmt: skip
+    return rows
+
+
+def _bads_table(rows: list[dict]) -> str:
+    if not rows:
+        return "<p>No bad channel.</p>"
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(r[k])}</td>" for k in ("channel", "reason", "measure"))
+        + "</tr>"
+        for r in rows
+    )  # fmt: skip
+    return (
+        "<table class='table table-sm' data-table='bad-channels'><tr><th>channel</th>"
+        "<th>reason</th><th>measure</th></tr>" + body + "</table>"
+        "<p>Measure: the channel's mean power in the recording as read, before cleaning, "
+        "against the median good EEG channel (a flat channel is far below it, a noisy one "
+        "above); the criteria themselves ran on the filtered, resampled recording.</p>"
+    )
+
+
 def _erp_figure(raw_before: mne.io.BaseRaw, raw_after: mne.io.BaseRaw, event: str):
     families = report_events(raw_after, event) or [event]
     try:
@@ -188,13 +269,17 @@ def make_report(
             section="stages",
         )
     fig = _bads_figure(raw_before, log.get("bad_channels", []))
+    bad_rows = bad_channel_rows(log, raw_before)
     report.add_figure(
         fig,
         title="Bad channels",
         section="bad channels",
-        caption=html.escape(json_line(log.get("bad_channels_by_criterion", {}))),
+        # mne.Report escapes captions itself: plain text here, the details in the table below
+        caption=f"{len(bad_rows)} bad channel(s); each one's criterion and measure below",
     )
     figs.append(fig)
+    report.add_html(_bads_table(bad_rows), title="Bad channels: criterion and measure",
+                    section="bad channels")  # fmt: skip
     report.add_html(
         f"<p>ASR repaired {log.get('repaired_s', 0):.1f} s; "
         f"{log.get('rejected_s', 0):.1f} s could not be repaired and are marked BAD_ASR.</p>",
@@ -230,7 +315,7 @@ def make_report(
     fig, families, channels = _erp_figure(raw_before, raw_after, event)
     report.add_figure(
         fig, title="ERPs before and after, the recording's own events", section="ERP",
-        caption=html.escape(f"events: {', '.join(families)}; channels: {', '.join(channels)}"),
+        caption=f"events: {', '.join(families)}; channels: {', '.join(channels)}",
     )  # fmt: skip
     figs.append(fig)
     stages = log.get("stages", [])
@@ -253,9 +338,3 @@ def make_report(
         report.save(tmp.with_suffix(".html"), overwrite=True, open_browser=False, verbose=False)
         tmp.with_suffix(".html").replace(tmp)
     return path
-
-
-def json_line(obj: object) -> str:
-    import json
-
-    return json.dumps(obj, default=str)
