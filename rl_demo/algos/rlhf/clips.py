@@ -93,6 +93,14 @@ class ClipSet:
     def index(self) -> dict[str, int]:
         return {c: i for i, c in enumerate(self.ids)}
 
+    def checksums(self) -> dict[str, str]:
+        """``clip id -> SHA-256`` of the clip's frames (``frames[i]`` as uint8 bytes in C
+        order): what an export's ``manifest.json`` and a preferences CSV record of each clip."""
+        import hashlib
+
+        frames = np.ascontiguousarray(self.frames, dtype=np.uint8)
+        return {c: hashlib.sha256(frames[i].tobytes()).hexdigest() for i, c in enumerate(self.ids)}
+
     def subset(self, idx) -> ClipSet:
         idx = np.asarray(idx)
         return ClipSet([self.ids[i] for i in idx], self.frames[idx], self.actions[idx],

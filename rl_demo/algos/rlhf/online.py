@@ -237,7 +237,7 @@ def build_rlhf(env, config: dict, seed: int, **context):
     input_files = []
     if prefs is not None and not isinstance(prefs, pd.DataFrame):
         input_files = [Path(prefs)]  # for the run's provenance
-        prefs = read_preferences(prefs, clips.ids)
+        prefs = read_preferences(prefs, clips.ids, clips.checksums())  # rows' checksums
     learner = PreferenceLearner(clips, options, seed, annotator, prefs)
     venv = env if isinstance(env, VecEnv) else DummyVecEnv([lambda: Monitor(env)])
     recorder = RolloutRecorder(venv.num_envs, clips.steps) if annotator is not None else None

@@ -83,12 +83,17 @@ class SimulatedAnnotator:
         )
 
 
-def read_preferences(path: str | Path, clip_ids) -> pd.DataFrame:
+def read_preferences(path: str | Path, clip_ids, checksums: dict[str, str] | None = None,
+                     require_checksums: bool = False) -> pd.DataFrame:  # fmt: skip
     """Read ``left,right,choice`` rows (clip ids; ``left``/``right``/``cannot-tell``).
+
+    ``checksums`` (``clip id -> SHA-256``, :meth:`ClipSet.checksums`): where the CSV has
+    ``left_sha256`` and ``right_sha256`` columns (``cogreward prefs`` writes them), every row's
+    must be its clips'; with ``require_checksums`` a CSV without them is refused.
 
     Raises :class:`PreferenceError` (one line naming the file, the row and the fix) for a
     missing file or column, a file that is not a CSV, no rows, an unknown clip id, a clip
-    against itself or an unknown choice.
+    against itself, an unknown choice, or a clip checksum that is not the clip set's.
     """
     path = Path(path)
     if not path.is_file():
@@ -126,9 +131,32 @@ def read_preferences(path: str | Path, clip_ids) -> pd.DataFrame:
                 f"line {i}: choice {row.choice!r} is not left, right or cannot-tell: fix the row",
             )
         choices.append(choice)
+    if checksums is not None:
+        _check_checksums(path, table, checksums, require_checksums)
     return pd.DataFrame(
         {"left": table["left"].str.strip(), "right": table["right"].str.strip(), "choice": choices}
     )
+
+
+def _check_checksums(path: Path, table: pd.DataFrame, checksums: dict[str, str],
+                     required: bool) -> None:  # fmt: skip
+    """Each row's ``left_sha256`` / ``right_sha256`` against the clip set's own checksums."""
+    columns = ("left_sha256", "right_sha256")
+    if not all(c in table.columns for c in columns):
+        if required:
+            raise PreferenceError(path, "has no left_sha256,right_sha256 columns, so its rows "
+                                  "cannot be checked against the exported clips: collect the "
+                                  "answers with `cogreward prefs CLIPS --out CSV`")  # fmt: skip
+        return
+    for i, row in enumerate(table.itertuples(index=False), start=2):
+        for side in ("left", "right"):
+            clip = str(getattr(row, side)).strip()
+            if str(getattr(row, f"{side}_sha256")).strip() != checksums[clip]:
+                raise PreferenceError(
+                    path, f"line {i}: {side} clip {clip!r} has another checksum than the clip "
+                    "set's: these answers are about other clips; pass the clip set they were "
+                    "given on (--rlhf-clips)",
+                )  # fmt: skip
 
 
 def check_rlhf_inputs(clips: str | Path | None, preferences: str | Path | None,
@@ -139,11 +167,13 @@ def check_rlhf_inputs(clips: str | Path | None, preferences: str | Path | None,
     simulated annotator is asked about them). ``preferences``: people's answers about those
     clips (needs ``clips``). ``env_ids``: the environments of the grid's RLHF runs: the clip
     set's own (``env_id.txt``) must be each of them, and a clip set that names none may serve
-    one environment only.
+    one environment only. A folder written by ``bench-rl --export-clips`` (its
+    ``manifest.json``) must still hold the frames it was exported with, and a CSV about it must
+    carry each row's clip checksums (``cogreward prefs`` writes them), equal to its clips'.
     """
     if preferences is not None and clips is None:
-        raise ValueError("--rlhf-preferences needs --rlhf-clips DIR (the clip set its rows "
-                         "answer, written by ClipSet.save)")  # fmt: skip
+        raise ValueError("--preferences needs --rlhf-clips DIR (the clip set its rows answer: "
+                         "the folder `bench-rl --export-clips` wrote)")  # fmt: skip
     if clips is None:
         return
     clip_set = ClipSet.load(clips)
@@ -154,5 +184,10 @@ def check_rlhf_inputs(clips: str | Path | None, preferences: str | Path | None,
     if not clip_set.env_id and len(set(env_ids)) > 1:
         raise PreferenceError(clips, "names no environment (env_id.txt) and the grid has "
                               "several: run RLHF on one scenario (--scenarios)")  # fmt: skip
+    exported = (Path(clips) / "manifest.json").exists()
+    if exported:
+        from ...prefs.manifest import check_export_frames
+
+        check_export_frames(clips, clip_set)
     if preferences is not None:
-        read_preferences(preferences, clip_set.ids)
+        read_preferences(preferences, clip_set.ids, clip_set.checksums(), exported)
