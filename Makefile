@@ -25,7 +25,7 @@ export MPLBACKEND := Agg
 export SDL_VIDEODRIVER := offscreen
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: install realdata node test test-truth test-all demo demo-full bench lint clean help
+.PHONY: install realdata node test test-truth test-all demo demo-full bench lint docs clean help
 
 help:
 	@echo "make demo      create .venv, install, simulate, clean, ERP statistics + figures, labels,"
@@ -41,6 +41,7 @@ help:
 	@echo "make test-all  the whole suite, slow tests included"
 	@echo "make bench     run the benchmarks in bench/"
 	@echo "make lint      ruff"
+	@echo "make docs      the user guide (Sphinx), offline, warnings as errors: docs/_build/html"
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -102,6 +103,9 @@ demo: $(STAMP)
 	@echo "**Probability of improvement** ($(DEMO)/bench-rl/improvement.md)"
 	@echo
 	@cat $(DEMO)/bench-rl/improvement.md 2>/dev/null || true
+	@echo
+	$(BIN)/cogreward report $(DEMO)/dataset --model $(DEMO)/model --bench-rl $(DEMO)/bench-rl --out $(DEMO)/report.html -q
+	@echo "study report: $(DEMO)/report.html (one self-contained page of everything above, with the provenance of each result; open it in a browser)"
 
 demo-full:
 	$(MAKE) demo DEMO=$(DEMO) DEMO_ERP_FLAGS= DEMO_MODELS=light,resnet18 DEMO_EPOCHS=60 DEMO_RL_PRESET=smoke
@@ -112,6 +116,12 @@ bench: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+
+# the user guide: Sphinx (pydata theme, numpydoc, sphinx-gallery, sphinx-argparse), offline
+# (no intersphinx), warnings as errors; the gallery's plot_*.py examples run on tiny simulated data
+docs: $(STAMP)
+	$(BIN)/sphinx-build -b html -W --keep-going -q docs docs/_build/html
+	@echo "user guide: docs/_build/html/index.html"
 
 clean:
 	rm -rf $(DEMO) .pytest_cache
