@@ -36,6 +36,10 @@ from scipy.sparse.csgraph import connected_components
 BLOCK_ELEMENTS = 1_000_000
 
 
+#: Chunks of permutations per parallel job (the progress bar's steps).
+PROGRESS_CHUNKS = 8
+
+
 def ttest_ind_pooled(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Independent-samples t (pooled variance) along the first axis, for the permutation loop.
 
@@ -270,7 +274,9 @@ def independent_cluster_test(
     (:func:`mne.parallel.parallel_func`). ``X`` is the two groups' epochs, (n, n_times) or
     (n, n_times, n_channels), centred per feature.
     """
+    from joblib import Parallel, delayed
     from mne.parallel import parallel_func
+    from mne.utils import ProgressBar
 
     with warnings.catch_warnings():  # no cluster is a result, not a warning
         warnings.filterwarnings("ignore", message="No clusters found", category=RuntimeWarning)
@@ -288,11 +294,16 @@ def independent_cluster_test(
     n_times = X[0].shape[1]
     n_space = X_full.shape[1] // n_times
     edges = feature_edges(n_times, adjacency, n_space)
-    parallel, run, n_jobs = parallel_func(permutation_max_sums, n_jobs, verbose=False)
-    parts = parallel(
-        run(X_full, len(X[0]), chunk, threshold, tail, edges)
-        for chunk in np.array_split(orders, max(1, n_jobs))
-        if len(chunk)
+    _, _, n_jobs = parallel_func(permutation_max_sums, n_jobs, verbose=False)
+    # PROGRESS_CHUNKS chunks per job, so that the progress bar moves; each permutation's
+    # maximum is independent of the others, so the split changes no result
+    chunks = [c for c in np.array_split(orders, max(1, n_jobs) * PROGRESS_CHUNKS) if len(c)]
+    results = Parallel(n_jobs=n_jobs, return_as="generator")(
+        delayed(permutation_max_sums)(X_full, len(X[0]), chunk, threshold, tail, edges)
+        for chunk in chunks
     )
+    # MNE's own bar: shown at MNE's INFO level like its tests' bars, silent under -q
+    bar = ProgressBar(results, max_value=len(chunks), mesg="cluster permutations")
+    parts = list(bar)
     h0 = np.concatenate([[orig], *parts])
     return t_obs, clusters, pvalues_from_h0(stats, h0, tail), h0
