@@ -56,3 +56,38 @@ def check_scheduler(address: str, *, timeout_s: float | None = None) -> None:
         raise ValueError(f"--scheduler {address}: answers, but not as a Dask scheduler: {fix}")
     if not reply.get("n_workers"):
         logger.warning("%s has no workers yet: the runs wait until one joins", address)
+
+
+#: The glibc setting Dask gives its worker processes by default
+#: (``distributed.nanny.pre-spawn-environ``).
+MALLOC_TRIM_VARIABLE = "MALLOC_TRIM_THRESHOLD_"
+
+
+def _malloc_trim_setting() -> str | None:
+    """On a worker: its ``MALLOC_TRIM_THRESHOLD_``, or None."""
+    import os
+
+    return os.environ.get(MALLOC_TRIM_VARIABLE)
+
+
+def warn_malloc_trim(client) -> None:
+    """Warn (one line) when the cluster's workers run with ``MALLOC_TRIM_THRESHOLD_`` set.
+
+    Dask starts its workers with ``MALLOC_TRIM_THRESHOLD_=65536`` by default, which also fixes
+    glibc's mmap threshold at 128 KiB: every large array is then mapped afresh and faults its
+    pages in one by one. Measured with ``bench/bench_study.py --malloc-trim dask`` against
+    ``off`` (2 participants x 4 x 120 s, 2 workers): cleaning 18.6x the minor page faults and
+    1.66x the CPU time (docs/cluster.md). Results are the same either way; only the time is not.
+    """
+    try:
+        settings = client.run(_malloc_trim_setting)
+    except Exception:  # noqa: BLE001 - advice only: never fail a run over it
+        return
+    set_on = sorted({v for v in settings.values() if v is not None})
+    if set_on:
+        logger.warning(
+            "the Dask workers run with %s=%s (Dask's default): EEG cleaning and simulation cost "
+            "~1.7x the CPU under it; start the workers with "
+            "distributed.nanny.pre-spawn-environ.%s set to null (docs/cluster.md)",
+            MALLOC_TRIM_VARIABLE, ",".join(set_on), MALLOC_TRIM_VARIABLE,
+        )  # fmt: skip

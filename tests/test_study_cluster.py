@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import json
+import os
 import time
 from pathlib import Path
 
@@ -172,3 +173,37 @@ def test_bench_study_smoke(tmp_path, capsys):
         assert len(s["peak_rss_mb"]) == 2 and min(s["peak_rss_mb"].values()) > 0
         assert 0 < s["task_sum_s"] <= s["wall_s"] * 2
     assert res["versions"]["distributed"] and res["seed"] == 0
+
+
+@pytest.mark.parametrize("trim", ["65536", None])
+def test_workers_with_dasks_malloc_trim_are_named_in_one_warning(trim, caplog, monkeypatch):
+    """Dask's default MALLOC_TRIM_THRESHOLD_ on the workers (1.7x the cleaning CPU, measured in
+    bench_study.py) gets one warning naming the setting to change; without it, none."""
+    import logging
+
+    import dask
+    from dask.distributed import Client, LocalCluster
+
+    from cogdata.scheduler import warn_malloc_trim
+
+    key = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
+    # the nanny sets the variable in this process too (distributed's documented caveat), and
+    # a variable already in the environment wins over the config: start and end without it
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    with (
+        dask.config.set({key: trim}),
+        LocalCluster(
+            n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,  # fmt: skip
+        Client(cluster) as client,
+        caplog.at_level(logging.WARNING, logger="cogdata"),
+    ):
+        warn_malloc_trim(client)
+    os.environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    warnings = [r.getMessage() for r in caplog.records if "MALLOC_TRIM" in r.getMessage()]
+    if trim is None:
+        assert warnings == []
+    else:
+        assert len(warnings) == 1
+        assert "MALLOC_TRIM_THRESHOLD_=65536" in warnings[0]
+        assert "pre-spawn-environ.MALLOC_TRIM_THRESHOLD_ set to null" in warnings[0]

@@ -367,8 +367,11 @@ def _run_dask(root, jobs, config, scheduler, report, force, progress) -> list[Ou
 
     from dask.distributed import Client, as_completed
 
+    from cogdata.scheduler import warn_malloc_trim
+
     token = uuid.uuid4().hex[:8]  # this run's keys: two runs on one scheduler never share results
     with Client(scheduler) as client:
+        warn_malloc_trim(client)
         futures = [
             client.submit(
                 preprocess_recording,

@@ -513,10 +513,11 @@ def _run_subjects(config: SimulationConfig, work: Path, n_jobs: int, scheduler: 
             return results
         from dask.distributed import Client, as_completed
 
-        from ..scheduler import SCHEDULER_TIMEOUT_S
+        from ..scheduler import SCHEDULER_TIMEOUT_S, warn_malloc_trim
 
         token = uuid.uuid4().hex[:8]  # this run's keys: another run's tasks are other tasks
         with Client(scheduler, timeout=SCHEDULER_TIMEOUT_S) as client:
+            warn_malloc_trim(client)
             futures = [client.submit(_simulate_subject, config, i, work, pure=False,
                                      key=f"simulate-sub-{_subject_label(i)}-{token}")
                        for i in range(n)]  # fmt: skip
