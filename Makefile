@@ -20,6 +20,9 @@ DEMO_RL_PRESET  ?= demo
 # from the leftturn sessions (`simulate --sessions all`), so the demo's table is braking only
 DEMO_RL_FLAGS   ?= --scenarios braking
 PYTEST_ARGS ?=
+# make test runs the test files on 2 processes (pytest-xdist; a file's tests stay in one process,
+# so its module fixtures are built once); PYTEST_PARALLEL= runs them in one process
+PYTEST_PARALLEL ?= -n 2 --dist loadfile
 
 export MPLBACKEND := Agg
 export SDL_VIDEODRIVER := offscreen
@@ -65,7 +68,7 @@ node: node_modules/.installed
 # realdata: the real EEG recordings are fetched first (offline it says so in one line, and the
 # tests that need them skip)
 test: $(STAMP) node realdata
-	@$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS); rc=$$?; \
+	@$(BIN)/python -m pytest -m "not slow" $(PYTEST_PARALLEL) $(PYTEST_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "pytest collected no tests"; exit 0; fi; exit $$rc
 
 # the truth suite: the slow tests that check a known answer through the real pipeline (ground
