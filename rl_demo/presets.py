@@ -219,7 +219,9 @@ PRESETS: dict[str, Preset] = {
     # laptop: 7,000 steps with the settings under which vanilla TD3 learned braking from
     # pixels in the pilots (docs/design-notes.md, "Why the image TD3 settings are what they are"):
     # one gradient step per env step, learning rate 1e-3, exploration noise 0.2, 120-m
-    # training routes, the pre-tanh penalty; batch 64 to fit ~3 h on two cores.
+    # training routes, the pre-tanh penalty; batch 64. The whole grid (both tracks, seven
+    # methods) is ~7 h of two cores, not the ~3 h it was sized for (docs/rl-benchmark.md,
+    # "The laptop table": measured per run).
     "laptop": Preset(
         name="laptop",
         total_timesteps=7_000,
@@ -232,8 +234,8 @@ PRESETS: dict[str, Preset] = {
         # the state track: TD3 on the state vector, ten seeds (docs/rl-benchmark.md,
         # "The state track"); 10,000 steps, batch 128: vanilla learned braking on both pilot
         # seeds and the left turn on one of two (batch 256 cost 3.7x per gradient step)
-        # the left turn 20,000: at 10,000 vanilla waited for gaps in 3 of 10 seeds; the two
-        # seeds that failed worst there did at 20,000 (docs/rl-benchmark.md, "The laptop table")
+        # the left turn 20,000: at 10,000 vanilla waited for gaps in 3 of 10 seeds, at 20,000
+        # in 7 of 10 (docs/design-notes.md, "The state track's budget")
         track_overrides={
             "state": {
                 "total_timesteps": 10_000,
