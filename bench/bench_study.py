@@ -241,10 +241,6 @@ def project(rows: list[dict], stats: dict, counts: tuple[int, ...]) -> dict[str,
     }
 
 
-#: Dask's setting that makes its worker processes trim freed memory eagerly.
-PRE_SPAWN_TRIM = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
-
-
 # -- measuring ------------------------------------------------------------------------------
 def _rss_mb() -> float:
     import psutil
@@ -295,7 +291,9 @@ def run_cluster(args, sim_config, pp_config, root: Path) -> dict:
 
     result: dict = {}
     # None unsets the variable for the worker processes (distributed.nanny._get_env_variables)
-    trim = {} if args.malloc_trim == "dask" else {PRE_SPAWN_TRIM: None}
+    from cogdata.scheduler import MALLOC_TRIM_CONFIG
+
+    trim = {} if args.malloc_trim == "dask" else {MALLOC_TRIM_CONFIG: None}
     with (
         dask.config.set(trim),
         LocalCluster(

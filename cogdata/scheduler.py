@@ -61,6 +61,8 @@ def check_scheduler(address: str, *, timeout_s: float | None = None) -> None:
 #: The glibc setting Dask gives its worker processes by default
 #: (``distributed.nanny.pre-spawn-environ``).
 MALLOC_TRIM_VARIABLE = "MALLOC_TRIM_THRESHOLD_"
+#: The Dask configuration key that sets it; ``None`` there starts workers without it.
+MALLOC_TRIM_CONFIG = f"distributed.nanny.pre-spawn-environ.{MALLOC_TRIM_VARIABLE}"
 
 
 def _malloc_trim_setting() -> str | None:
@@ -88,6 +90,6 @@ def warn_malloc_trim(client) -> None:
         logger.warning(
             "the Dask workers run with %s=%s (Dask's default): EEG cleaning and simulation cost "
             "~1.7x the CPU under it; start the workers with "
-            "distributed.nanny.pre-spawn-environ.%s set to null (docs/cluster.md)",
-            MALLOC_TRIM_VARIABLE, ",".join(set_on), MALLOC_TRIM_VARIABLE,
+            "%s set to null (docs/cluster.md)",
+            MALLOC_TRIM_VARIABLE, ",".join(set_on), MALLOC_TRIM_CONFIG,
         )  # fmt: skip

@@ -184,9 +184,9 @@ def test_workers_with_dasks_malloc_trim_are_named_in_one_warning(trim, caplog, m
     import dask
     from dask.distributed import Client, LocalCluster
 
+    from cogdata.scheduler import MALLOC_TRIM_CONFIG as key
     from cogdata.scheduler import warn_malloc_trim
 
-    key = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
     # the nanny sets the variable in this process too (distributed's documented caveat), and
     # a variable already in the environment wins over the config: start and end without it
     monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
